@@ -2,7 +2,9 @@
 
 Files are `<out>/<split>/<kind>_NNNN.mcap` (kind: trial, grasp or gesture, see TrialSpec.kind),
 written atomically by trial_log; complete files are skipped, so an interrupted run resumes.
-Worker processes each own one scene and one tutor.
+Worker processes each own one scene and one tutor. With `perturbed=K` the split's trials are instead
+performed K times each with the plan executed a little off (perturb.py), into
+`<out>/<split>-perturbed/trial_NNNN_pK.mcap`; the teaching commands stay the clean plan.
 
     summary = collect(CollectConfig(split="tr", trials=10, workers=2))
     summary.written, summary.tutor_success_rate
@@ -21,11 +23,12 @@ import numpy as np
 
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.judge import judge
+from vmdnn_cli.perturb import Perturbation, draw_perturbation
 from vmdnn_cli.scene import HOME, VMDNNScene
 from vmdnn_cli.scene_config import SceneConfig
 from vmdnn_cli.spec import TrialSpec
 from vmdnn_cli.splits import check_split, make_split
-from vmdnn_cli.timeline import PHASES
+from vmdnn_cli.timeline import N_STEPS, PHASES
 from vmdnn_cli.trial_log import Trial, is_complete, write_trial
 
 GESTURE_STEPS = PHASES["gesture"][1]  # a pretrain gesture clip: the gesture window only
@@ -38,6 +41,7 @@ class CollectConfig:
     out: Path = Path("data")
     seed: int = 0
     workers: int = 2
+    perturbed: int = 0  # >0: this many perturbed executions of each trial, in <out>/<split>-perturbed
 
 
 @dataclass
@@ -55,8 +59,13 @@ class CollectSummary:
         return self.tutor_ok / self.written if self.written else float("nan")
 
 
-def run_tutor_trial(env: VMDNNScene, tutor, spec: TrialSpec) -> Trial:
-    """One tutored trial through `env.step()`, recorded as the network will see it."""
+def run_tutor_trial(
+    env: VMDNNScene, tutor, spec: TrialSpec, perturbation: Perturbation | None = None
+) -> Trial:
+    """One tutored trial through `env.step()`, recorded as the network will see it.
+
+    With a `perturbation` the scene executes `perturbation.apply(plan)`; the recorded commands (the
+    teaching signal) are still the plan's."""
     if spec.kind == "gesture":
         commands = np.tile(HOME, (GESTURE_STEPS, 1))
         phases, plan_info, feasible = ["gesture"] * GESTURE_STEPS, {}, True
@@ -64,8 +73,9 @@ def run_tutor_trial(env: VMDNNScene, tutor, spec: TrialSpec) -> Trial:
         plan = tutor.plan(spec)
         commands, phases, plan_info, feasible = plan.commands, plan.phases, plan.info, plan.feasible
     _, info = env.reset(options={"spec": spec})
+    executed = commands if perturbation is None else perturbation.apply(commands)
     images, states = [], []
-    for command in commands:
+    for command in executed:
         images.append(info["frame"])
         states.append(info["state"])
         _, _, _, _, info = env.step(command)
@@ -82,8 +92,10 @@ def run_tutor_trial(env: VMDNNScene, tutor, spec: TrialSpec) -> Trial:
         phases=list(phases),
         tutor_success=bool(success),
         step_seconds=env.cfg.step_seconds,
-        info={"source": "tutor", "judge": verdict, "plan": plan_info, "plan_feasible": bool(feasible)},
-    )
+        info={"source": "tutor" if perturbation is None else "tutor-perturbed", "judge": verdict,
+              "plan": plan_info, "plan_feasible": bool(feasible),
+              **({} if perturbation is None else {"perturbation": perturbation.to_dict()})},
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------- worker processes
@@ -98,10 +110,14 @@ def _init_worker() -> None:
     _worker["tutor"] = Tutor()
 
 
-def _do_one(job: tuple[TrialSpec, str]) -> dict:
-    spec, path = job
+def _do_one(job: tuple[TrialSpec, str, int]) -> dict:
+    spec, path, variant = job
     t0 = time.perf_counter()
-    trial = run_tutor_trial(_worker["env"], _worker["tutor"], spec)
+    perturbation = None
+    if variant:  # seeded by the trial and the variant: a rerun redraws the same perturbation
+        rng = np.random.default_rng([spec.seed, spec.index, variant, 7])
+        perturbation = draw_perturbation(rng, N_STEPS)
+    trial = run_tutor_trial(_worker["env"], _worker["tutor"], spec, perturbation)
     write_trial(path, trial)
     verdict = trial.info["judge"]
     return {"name": Path(path).name, "success": trial.tutor_success, "reason": verdict.get("reason", "ok"),
@@ -129,11 +145,19 @@ def collect(cfg: CollectConfig, on_progress: Callable[[dict, int, int], None] | 
         raise VMDNNError(f"--trials must be a positive number, got {cfg.trials}")
     if cfg.workers < 1:
         raise VMDNNError(f"--workers must be at least 1, got {cfg.workers}")
-    folder = Path(cfg.out) / cfg.split
+    if cfg.perturbed < 0:
+        raise VMDNNError(f"--perturbed must be 0 or more, got {cfg.perturbed}")
+    folder = Path(cfg.out) / (f"{cfg.split}-perturbed" if cfg.perturbed else cfg.split)
     _writable(folder)
     t0 = time.perf_counter()
     specs = make_split(cfg.split, cfg.seed, cfg.trials)
-    jobs = [(s, str(folder / f"{s.name}.mcap")) for s in specs]
+    if cfg.perturbed:
+        specs = [s for s in specs if s.kind != "gesture"]  # a clip watched from home has no plan to perturb
+        jobs = [
+            (s, str(folder / f"{s.name}_p{k}.mcap"), k) for s in specs for k in range(1, cfg.perturbed + 1)
+        ]
+    else:
+        jobs = [(s, str(folder / f"{s.name}.mcap"), 0) for s in specs]
     todo = [j for j in jobs if not is_complete(j[1])]
     summary = CollectSummary(cfg.split, folder, skipped=len(jobs) - len(todo))
     if on_start:

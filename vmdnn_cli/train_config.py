@@ -40,6 +40,9 @@ class TrainConfig:
     """Clip the gradient's global norm to this (0: off, as in the paper)."""
     checkpoint_every: int = 50
     """Write model.pt every this many epochs (and at the end)."""
+    augment: float = 0.5
+    """Chance that a drawn trial's images are replaced by one of its perturbed executions, when the
+    data has them (`vmdnn collect --perturbed`; not in the paper, see docs/training.md)."""
     seed: int = 0
     """Seed of the order in which trials are drawn (the caller seeds the model's initialisation)."""
     num_threads: int = 0
@@ -59,6 +62,8 @@ class TrainConfig:
             )
         if not self.lr > 0:
             raise VMDNNError(f"train config: lr must be > 0, got {self.lr}")
+        if not 0 <= self.augment <= 1:
+            raise VMDNNError(f"train config: augment must be in 0..1, got {self.augment}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
 
@@ -77,7 +82,13 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
     "default": TrainConfig(),
     # §III-F / §IV-B: SGD with eta = 0.01, an update per trial, 13,000 epochs, weight decay 0.0005
     "paper": TrainConfig(
-        optimizer="sgd", lr=0.01, lr_schedule="constant", epochs=13_000, batch_size=1, checkpoint_every=100
+        optimizer="sgd",
+        lr=0.01,
+        lr_schedule="constant",
+        epochs=13_000,
+        batch_size=1,
+        checkpoint_every=100,
+        augment=0.0,
     ),
 }
 

@@ -146,6 +146,7 @@ class TrainJob:
     init: str  # what the weights start from: a path, "scratch", or "resumed (epoch k)"
     start_epoch: int  # epochs already done in out/model.pt
     notes: list[str] = field(default_factory=list)  # lines worth printing before training
+    alternates: tuple[torch.Tensor, torch.Tensor] | None = None  # perturbed images, base index
 
 
 @dataclass
@@ -167,15 +168,23 @@ def prepare_training(
     lr: float | None = None,
     seed: int = 0,
     pretrain_runs: str | Path = PRETRAIN_RUNS,
+    perturbed: str | Path | None = None,
+    augment: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
+
+    `perturbed`: a folder of perturbed executions of the same trials (`vmdnn collect --perturbed`);
+    None uses `<data>-perturbed` when it exists, "none" trains on `data` alone. `augment` is the chance
+    a drawn trial uses one of them (TrainConfig.augment).
 
     `init`: a checkpoint (model.pt, or a vision.pt for the vision pathway only); None picks
     `<pretrain_runs>/<condition>/model.pt` if it exists, else trains from scratch; "none" forces scratch.
     """
     model_cfg = get_condition(condition)
     overrides = {
-        k: v for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr)) if v is not None
+        k: v
+        for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment))
+        if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
     out = Path(out) if out is not None else RUNS / condition
@@ -197,6 +206,13 @@ def prepare_training(
         init_note = f"init: none ({default} not found): training from scratch; `vmdnn pretrain` makes it"
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
     notes = [f"data: {trials.describe()}"]
+    alternates = None
+    if perturbed is None:
+        auto = Path(data).with_name(Path(data).name + "-perturbed")
+        perturbed = auto if auto.is_dir() and cfg.augment > 0 else "none"
+    if str(perturbed).lower() != "none":
+        alternates, note = load_alternates(trials, perturbed)
+        notes.append(note + f", each drawn with chance {cfg.augment:g}")
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
         init_desc = f"resumed (epoch {start})"
@@ -205,7 +221,35 @@ def prepare_training(
         init_desc = str(init_path) if init_path else "scratch"
     if start >= cfg.epochs:
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
-    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes)
+    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates)
+
+
+def load_alternates(trials: TrialSet, folder: str | Path) -> tuple[tuple[torch.Tensor, torch.Tensor], str]:
+    """The perturbed executions in `folder` of the trials in `trials`: ((images, base index), a note).
+
+    Matched by split, seed and index; each must carry the same teaching commands as its trial
+    (else the folder was collected from another plan: VMDNNError). Executions the judge failed are
+    kept (their teaching signal is still the tutor's plan); those of trials not in `trials` are dropped.
+    """
+    alt = load_trials(folder, kind="trial", require_success=False)
+    where = {(s.split, s.seed, s.index): i for i, s in enumerate(trials.specs)}
+    keep, base = [], []
+    for m, spec in enumerate(alt.specs):
+        i = where.get((spec.split, spec.seed, spec.index))
+        if i is None:
+            continue
+        if not torch.allclose(alt.commands[m], trials.commands[i], atol=1e-4):
+            raise VMDNNError(
+                f"{alt.folder / alt.names[m]}.mcap: its teaching commands differ from "
+                f"{trials.folder / trials.names[i]}.mcap; recollect with `vmdnn collect --perturbed`"
+            )
+        keep.append(m)
+        base.append(i)
+    if not keep:
+        raise VMDNNError(f"{alt.folder}: none of its trials matches one in {trials.folder}")
+    idx = torch.tensor(keep)
+    note = f"perturbed: {len(keep)} executions of {len(set(base))} trials from {alt.folder}"
+    return (alt.images[idx], torch.tensor(base)), note
 
 
 def write_json_atomic(obj: dict, path: Path) -> None:
@@ -224,7 +268,10 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         if on_progress is not None:
             on_progress("train", record["epoch"], epochs, record)
 
-    result = train(job.model, job.trials.images, job.trials.targets, job.cfg, job.out, on_epoch=on_epoch)
+    result = train(
+        job.model, job.trials.images, job.trials.targets, job.cfg, job.out, on_epoch=on_epoch,
+        alternates=job.alternates,
+    )  # fmt: skip
     fit = open_loop_fit(job.model, job.trials)
     info = {
         "condition": job.condition,
@@ -232,6 +279,7 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         "data": str(job.trials.folder),
         "skipped": job.trials.skipped,
         "init": job.init,
+        "perturbed": None if job.alternates is None else int(job.alternates[1].numel()),
         "seed": job.cfg.seed,
         "units": {"joint_err_deg": "deg", "grasp_err": "level", "foveation_err": "level"},
     }

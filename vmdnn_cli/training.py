@@ -165,6 +165,37 @@ def _median(chunks: list[torch.Tensor]) -> float:
     return torch.cat([c.reshape(-1) for c in chunks]).median().item() if chunks else math.nan
 
 
+def _alternate_picker(
+    n: int, alternates: tuple[torch.Tensor, torch.Tensor] | None, images: torch.Tensor, cfg: TrainConfig
+) -> Callable[[torch.Tensor, int], torch.Tensor]:
+    """pick(idx, epoch) -> the batch's images, some replaced by an alternate (seeded by epoch and batch)."""
+    if alternates is None or cfg.augment == 0:
+        return lambda idx, epoch: images[idx]
+    alt_images, base = alternates
+    _check_inputs(alt_images, base.shape[0] if isinstance(base, torch.Tensor) else None, "train (alternates)")
+    if tuple(alt_images.shape[1:]) != tuple(images.shape[1:]):
+        raise VMDNNError(
+            f"train: alternates {tuple(alt_images.shape[1:])} differ from images {tuple(images.shape[1:])}"
+        )
+    if base.min() < 0 or base.max() >= n:
+        raise VMDNNError(f"train: alternates name trials outside 0..{n - 1}")
+    options = [[] for _ in range(n)]
+    for m, b in enumerate(base.tolist()):
+        options[b].append(m)
+
+    def pick(idx: torch.Tensor, epoch: int) -> torch.Tensor:
+        g = torch.Generator().manual_seed(cfg.seed * 7_919 + epoch * 104_729 + int(idx[0]))
+        draws = torch.rand(len(idx), generator=g).tolist()
+        choice = torch.randint(0, 1 << 30, (len(idx),), generator=g).tolist()
+        rows = []
+        for j, u, c in zip(idx.tolist(), draws, choice):
+            alts = options[j]
+            rows.append(alt_images[alts[c % len(alts)]] if alts and u < cfg.augment else images[j])
+        return torch.stack(rows)
+
+    return pick
+
+
 # ---- the epoch loop shared by both trainings -----------------------------------------------------
 
 
@@ -174,7 +205,7 @@ def _fit(
     model: VMDNN,
     named_params: list[tuple[str, nn.Parameter]],
     n_trials: int,
-    batch_loss: Callable[[torch.Tensor], tuple[torch.Tensor, dict]],
+    batch_loss: Callable[[torch.Tensor, int], tuple[torch.Tensor, dict]],
     epoch_metrics: Callable[[list[dict]], dict],
     cfg: TrainConfig,
     out_dir: Path,
@@ -255,7 +286,7 @@ def _fit(
         total, parts = 0.0, []
         for i in range(0, n_trials, cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
-            loss, part = batch_loss(idx)
+            loss, part = batch_loss(idx, epoch)
             if not torch.isfinite(loss):
                 raise VMDNNError(
                     f"training diverged: loss is {loss.item()} at epoch {epoch} "
@@ -292,10 +323,17 @@ def train(
     out_dir: str | Path,
     resume: bool = True,
     on_epoch: Callable[[dict], None] | None = None,
+    alternates: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> TrainResult:
-    """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10)."""
+    """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10).
+
+    `alternates` = (images (M, T, 48, 64), base (M,)): other image sequences of trial base[m] with
+    the same teaching signal (perturbed executions, perturb.py). Each time a trial is drawn, one of
+    its alternates replaces its images with probability cfg.augment; an epoch costs the same.
+    """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
     targets = _prepare_targets(targets, images)
+    pick = _alternate_picker(images.shape[0], alternates, images, cfg)
     set_threads(cfg)
     device = torch.device(cfg.device)
     model.to(device)
@@ -304,8 +342,8 @@ def train(
     config = {"condition": model.cfg.condition, "model": asdict(model.cfg), "train": cfg.to_dict()}
     _write_json_atomic(config, out_dir / "config.json")
 
-    def batch_loss(idx: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        x = to_float_images(images[idx], device)  # (B, T, 1, 48, 64)
+    def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
+        x = to_float_images(pick(idx, epoch), device)  # (B, T, 1, 48, 64)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         log_probs = model(x)  # (B, T, 11, 10)
         with torch.no_grad():  # open-loop errors of the decoded outputs
@@ -368,7 +406,7 @@ def pretrain_vision(
     trained = tuple(f"model.{prefix}" for prefix in VISION_PREFIXES) + ("head.",)
     named = [(n, p) for n, p in classifier.named_parameters() if n.startswith(trained)]
 
-    def batch_loss(idx: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
         logits = classifier(to_float_images(clips[idx], device))  # (B, T, 4)
         y = labels[idx].to(device)
         B, T = logits.shape[:2]

@@ -14,6 +14,7 @@ only through the scene's `step()`, like the network will.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,7 +23,7 @@ from vmdnn_cli import channels
 from vmdnn_cli.kinematics import ArmKinematics
 from vmdnn_cli.robot import GRASP_POINT, derive_urdf
 from vmdnn_cli.scene import HOME
-from vmdnn_cli.scene_config import OBJECT_SIZES, SceneConfig
+from vmdnn_cli.scene_config import OBJECT_SIZES, SceneConfig, world_yaw
 from vmdnn_cli.spec import ObjectSpec, TrialSpec
 from vmdnn_cli.timeline import N_STEPS, PHASES, phase_names
 
@@ -80,6 +81,7 @@ class Tutor:
         self.cfg = config or SceneConfig()
         self.ik = ArmKinematics()
         self.seeds_q, self.seeds_centre, self.seeds_rot = self._seed_table(n_seeds)
+        self._anchors: dict[tuple[str, float], np.ndarray] = {}
 
     def close(self) -> None:
         self.ik.close()
@@ -103,10 +105,43 @@ class Tutor:
         tmp.replace(path)
         return q, centre, rot
 
-    def grasp_candidates(self, obj: ObjectSpec) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray, dict]]:
-        """Arm postures for grasping `obj`, best first: (cost, q deg, grasp point, palm rotation, errors)."""
-        out = []
+    def anchor(self, kind: str, tilt: float) -> np.ndarray:
+        """The grasp posture of a `kind` object at the workspace centre, orientation 0 (cached)."""
+        key = (kind, tilt)
+        if key not in self._anchors:
+            x, y = (sum(self.cfg.workspace_x) / 2, sum(self.cfg.workspace_y) / 2)
+            centre = ObjectSpec(kind, x, y, world_yaw(0.0, y), 0.0)
+            best = min(self._seeded_candidates(centre, (tilt,)), key=lambda c: c[0])
+            self._anchors[key] = best[1]
+        return self._anchors[key]
+
+    def continued_candidates(self, obj: ObjectSpec, steps: int = 8) -> Iterator[tuple]:
+        """Grasp postures found by continuation from each tilt's anchor, in TILTS order: the object
+        is moved from the workspace centre to its place and turned to its yaw in `steps`, each IK
+        solve seeded by the last, so the posture is a smooth function of position and yaw (a network
+        can learn it). Yields (cost, q deg, grasp point, palm rotation, errors), lazily."""
+        x0, y0 = (sum(self.cfg.workspace_x) / 2, sum(self.cfg.workspace_y) / 2)
+        yaw0 = world_yaw(0.0, y0)
         for tilt in TILTS:
+            q = self.anchor(obj.kind, tilt)
+            for s in np.linspace(0, 1, steps + 1)[1:]:
+                o = ObjectSpec(obj.kind, x0 + s * (obj.x - x0), y0 + s * (obj.y - y0), yaw0 + s * (obj.yaw - yaw0))
+                point, rot = grasp_frame(o, self.cfg.table_height, tilt)
+                q, pos_err, z_err, x_err = self.ik.solve(point - rot @ np.array(GRASP_POINT), rot, q, iters=60)
+            q, pos_err, z_err, x_err = self.ik.solve(point - rot @ np.array(GRASP_POINT), rot, q, iters=100)
+            cost = pos_err * 100 + z_err * 0.2 + x_err * 0.01
+            yield cost, q, point, rot, {"pos_err": pos_err, "axis_err": z_err, "tilt": tilt, "continued": True}
+
+    def grasp_candidates(self, obj: ObjectSpec) -> Iterator[tuple]:
+        """Arm postures for grasping `obj`, preferred first, computed as they are asked for: the
+        continued ones in tilt order (smooth in the object's pose), then those seeded from the
+        random postures, best cost first."""
+        yield from self.continued_candidates(obj)
+        yield from sorted(self._seeded_candidates(obj, TILTS), key=lambda c: c[0])
+
+    def _seeded_candidates(self, obj: ObjectSpec, tilts) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray, dict]]:
+        out = []
+        for tilt in tilts:
             point, rot = grasp_frame(obj, self.cfg.table_height, tilt)
             palm = point - rot @ np.array(GRASP_POINT)
             score = np.linalg.norm(self.seeds_centre - point, axis=1) * 100 + (1 - self.seeds_rot[:, :, 2] @ rot[:, 2]) * 20
@@ -114,7 +149,7 @@ class Tutor:
                 q, pos_err, z_err, x_err = self.ik.solve(palm, rot, self.seeds_q[i], iters=100)
                 cost = pos_err * 100 + z_err * 0.2 + x_err * 0.01
                 out.append((cost, q, point, rot, {"pos_err": pos_err, "axis_err": z_err, "tilt": tilt}))
-        return sorted(out, key=lambda c: c[0])
+        return out
 
     def line(self, q0, start, end, rot, n, z_weight=0.3, x_weight=0.05) -> tuple[np.ndarray, float]:
         """Arm postures (n, 7) moving the grasp centre along a straight line, minimum-jerk timed,
@@ -141,41 +176,29 @@ class Tutor:
             length = self.cfg.table_height + OBJECT_SIZES[obj.kind][2] + CLEARANCE + FINGER_SPAN - point[2]
         return point + length * d
 
-    def plan(self, spec: TrialSpec) -> Plan:
-        c = self.cfg
-        cmd = np.tile(HOME, (N_STEPS, 1))
-        target = spec.target_object
-        ok, moves = False, None
-        for _, q_grasp, point, rot, err in self.grasp_candidates(target):  # the first whose moves work
-            if err["pos_err"] > MAX_POS_ERR or err["axis_err"] > MAX_AXIS_ERR:
-                continue
-            lift, lift_err = self.lift_line(q_grasp, point, rot)
-            if lift_err > MAX_LIFT_ERR:
-                continue
-            for beta, length in APPROACHES:
-                pre = self.pre_grasp(target, point, rot, beta, length)
-                back, approach_err = self.line(q_grasp, point, pre, rot, 10)  # planned from the grasp outwards
-                moves = (q_grasp, point, rot, pre, back, lift, {**err, "approach": beta,
-                         "approach_err": approach_err, "lift_err": lift_err})  # fmt: skip
-                if approach_err < MAX_POS_ERR:
-                    ok = True
-                    break
-            if ok:
-                break
-        if moves is None:  # nothing reachable: plan the best candidate anyway, marked infeasible
-            _, q_grasp, point, rot, err = self.grasp_candidates(target)[0]
-            lift, lift_err = self.lift_line(q_grasp, point, rot)
-            pre = self.pre_grasp(target, point, rot, 0.0, None)
-            back, approach_err = self.line(q_grasp, point, pre, rot, 10)
-            moves = (q_grasp, point, rot, pre, back, lift, {**err, "approach": 0.0,
-                     "approach_err": approach_err, "lift_err": lift_err})  # fmt: skip
-        q_grasp, point, rot, pre, back, lift, err = moves
+    def _moves(self, obj: ObjectSpec, candidate, check: bool = True) -> tuple | None:
+        """(the grasp, approach and lift of one candidate, whether the approach is on its line), or
+        None when its pose or lift is off (`check=False`: never None)."""
+        _, q_grasp, point, rot, err = candidate
+        if check and (err["pos_err"] > MAX_POS_ERR or err["axis_err"] > MAX_AXIS_ERR):
+            return None
+        lift, lift_err = self.lift_line(q_grasp, point, rot)
+        if check and lift_err > MAX_LIFT_ERR:
+            return None
+        beta, length = APPROACHES[0]
+        pre = self.pre_grasp(obj, point, rot, beta, length)
+        back, approach_err = self.line(q_grasp, point, pre, rot, 10)  # planned from the grasp outwards
+        info = {**err, "approach": beta, "approach_err": approach_err, "lift_err": lift_err}
+        return (q_grasp, point, rot, pre, back, lift, info), approach_err < MAX_POS_ERR
+
+    def _transit(self, spec: TrialSpec, moves: tuple) -> tuple:
+        """Home -> high -> ready -> pre-grasp postures through the lowest transit that clears both
+        objects: (q_high, q_ready, q_pre, approach, smallest clearance m, high_up m)."""
+        q_grasp, point, rot, pre, back, lift, _ = moves
         approach = np.vstack([back[::-1][1:], q_grasp])
         q_pre = back[-1]
         q_ready, *_ = self.ik.solve(pre + np.array([0, 0, READY_UP]) - rot @ np.array(GRASP_POINT), rot, q_pre,
                                     iters=60, z_weight=0.1, x_weight=0.02)  # fmt: skip
-        self.ik.place_boxes([((o.x, o.y, c.table_height + OBJECT_SIZES[o.kind][2] / 2),
-                              tuple(s / 2 for s in OBJECT_SIZES[o.kind]), o.yaw) for o in spec.objects])  # fmt: skip
         other = [i for i in range(len(spec.objects)) if i != spec.target]
         for high_up in HIGH_UPS:  # the lowest transit that clears both objects
             q_high, *_ = self.ik.solve(pre + np.array([0, 0, READY_UP + high_up]) - rot @ np.array(GRASP_POINT),
@@ -187,8 +210,38 @@ class Tutor:
             gaps += [self.ik.clearance(np.vstack([approach, lift]), i) for i in other]
             if min(gaps) > MIN_CLEARANCE:
                 break
-        ok = ok and min(gaps) > MIN_CLEARANCE
-        err = {**err, "clearance": min(gaps), "high_up": high_up}
+        return q_high, q_ready, q_pre, approach, min(gaps), high_up
+
+    def plan(self, spec: TrialSpec) -> Plan:
+        c = self.cfg
+        cmd = np.tile(HOME, (N_STEPS, 1))
+        target = spec.target_object
+        self.ik.place_boxes([((o.x, o.y, c.table_height + OBJECT_SIZES[o.kind][2] / 2),
+                              tuple(s / 2 for s in OBJECT_SIZES[o.kind]), o.yaw) for o in spec.objects])  # fmt: skip
+        chosen, ok = None, False
+        for candidate in self.grasp_candidates(target):  # the first (preferred) one whose moves work and clear the objects
+            found = self._moves(target, candidate)
+            if found is None:
+                continue
+            moves, approach_ok = found
+            if not approach_ok:
+                chosen = chosen or (moves, None)
+                continue
+            transit = self._transit(spec, moves)
+            if chosen is None or chosen[1] is None or transit[4] > chosen[1][4]:
+                chosen = (moves, transit)  # the best so far, should none clear the objects
+            if transit[4] > MIN_CLEARANCE:
+                ok = True
+                break
+        if chosen is None:  # nothing reachable: plan the best candidate anyway, marked infeasible
+            best = min(self.grasp_candidates(target), key=lambda k: k[0])
+            chosen = self._moves(target, best, check=False)[0], None
+        moves, transit = chosen
+        if transit is None:
+            transit = self._transit(spec, moves)
+        q_grasp, point, rot, pre, back, lift, err = moves
+        q_high, q_ready, q_pre, approach, clearance, high_up = transit
+        err = {**err, "clearance": clearance, "high_up": high_up}
         eye, tilt = c.eye_offset, c.eye_tilt
         table_centre = np.array([*c.table_centre, c.table_height])
         obj_centre = np.array([target.x, target.y, c.table_height + OBJECT_SIZES[target.kind][2] / 2])

@@ -23,9 +23,9 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from vmdnn_cli.cli import analyze, collect, evaluate, occlude, pretrain, train
+    from vmdnn_cli.cli import analyze, collect, evaluate, occlude, pretrain, reproduce, train
 
-    for module in (collect, pretrain, train, evaluate, occlude, analyze):
+    for module in (collect, pretrain, train, evaluate, occlude, analyze, reproduce):
         module.register(app)
 
 

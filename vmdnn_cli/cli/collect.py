@@ -1,6 +1,7 @@
 """`vmdnn collect`: parse options, run the tutor over a split, print and save a summary.
 
     vmdnn collect --split tr --trials 200 --workers 2
+    vmdnn collect --split tr --perturbed 2              # robustness data: data/tr-perturbed/
     vmdnn collect --sheet data/tr/trial_0000.mcap       # contact sheet PNG of one trial
     vmdnn collect --gestures docs/gestures.png          # contact sheet of all gestures x subjects
 """
@@ -24,6 +25,10 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option(help="data folder; trials go to OUT/<split>/")] = Path("data"),
         seed: Annotated[int, typer.Option(help="seed of the configuration generator")] = 0,
         workers: Annotated[int, typer.Option(help="parallel worker processes")] = 2,
+        perturbed: Annotated[
+            int,
+            typer.Option(help="instead: K perturbed executions of each trial, into OUT/<split>-perturbed/"),
+        ] = 0,
         sheet: Annotated[Path | None, typer.Option(help="write a contact sheet PNG (and MP4) of this trial file and exit")] = None,
         gestures: Annotated[Path | None, typer.Option(help="write a contact sheet PNG of all gestures x subjects and exit")] = None,
     ) -> None:
@@ -37,7 +42,7 @@ def register(app: typer.Typer) -> None:
 
                 console.print(f"wrote {write_gesture_sheet(gestures)}")
                 return
-            _collect(split, trials, out, seed, workers)
+            _collect(split, trials, out, seed, workers, perturbed)
 
 
 def _sheet(path: Path) -> None:
@@ -50,16 +55,16 @@ def _sheet(path: Path) -> None:
     console.print(f"wrote {png}\nwrote {mp4}")
 
 
-def _collect(split: str, trials: int | None, out: Path, seed: int, workers: int) -> None:
+def _collect(split: str, trials: int | None, out: Path, seed: int, workers: int, perturbed: int = 0) -> None:
     from vmdnn_cli.collect import CollectConfig, collect
 
-    cfg = CollectConfig(split=split, trials=trials, out=out, seed=seed, workers=workers)
+    cfg = CollectConfig(split=split, trials=trials, out=out, seed=seed, workers=workers, perturbed=perturbed)
     bar = progress()
     state = {}
 
     def on_start(n_todo: int, n_skipped: int) -> None:
         if n_skipped:
-            console.print(f"{n_skipped} complete trial(s) already in {out / split}: skipped")
+            console.print(f"{n_skipped} complete trial(s) already there: skipped")
         state["task"] = bar.add_task(f"collect {split}", total=n_todo, info="")
         state["ok"] = 0
 
@@ -76,7 +81,7 @@ def _collect(split: str, trials: int | None, out: Path, seed: int, workers: int)
     )
     for f in s.failures[:10]:
         console.print(f"  tutor failed: {f['name']}: {f['reason']}")
-    report = {"split": split, "seed": seed, "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
+    report = {"split": split, "seed": seed, "perturbed": perturbed, "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
               "tutor_success_rate": s.tutor_success_rate if s.written else None,
               "wall_seconds": round(s.wall_seconds, 2), "workers": workers, "failures": s.failures}  # fmt: skip
     (s.folder / "collect.json").write_text(json.dumps(report, indent=2))

@@ -104,6 +104,21 @@ def register(app: typer.Typer) -> None:
         lr: Annotated[
             float | None, typer.Option(help="Learning rate (default: the recipe's).", show_default=False)
         ] = None,
+        perturbed: Annotated[
+            str | None,
+            typer.Option(
+                help="Folder of perturbed executions of the trials (`vmdnn collect --perturbed`); "
+                "default <data>-perturbed if it exists; 'none': the trials alone.",
+                show_default=False,
+            ),
+        ] = None,
+        augment: Annotated[
+            float | None,
+            typer.Option(
+                help="Chance a drawn trial uses a perturbed execution (default: the recipe's).",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
         for option, value in (("--epochs", epochs), ("--batch-size", batch_size), ("--lr", lr)):
             check_positive(option, value)
@@ -118,6 +133,8 @@ def register(app: typer.Typer) -> None:
                 batch_size=batch_size,
                 lr=lr,
                 seed=seed,
+                perturbed=perturbed,
+                augment=augment,
             )
             for note in job.notes:
                 say(note)

@@ -1,0 +1,60 @@
+"""`vmdnn reproduce`: the whole chain at a tiny scale, real scene and training; resume; the page."""
+
+import re
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from vmdnn_cli.cli import app
+from vmdnn_cli.errors import VMDNNError
+from vmdnn_cli.reproduce import QUICK, get_plan, reproduce, stages
+
+TINY = dict(
+    collect_trials={"tr": 4, "pretrain": 2, "obj": 2, "sub": 2, "objxsub": 2},
+    perturbed=1,
+    pretrain_epochs=1,
+    train_epochs=2,
+    eval_trials=2,
+    occlusion_times=(66,),
+    occlusion_trials=2,
+    analyze_trials=4,
+    conditions=("cnn-fast", "mstnn-slow"),
+    workers=1,
+)
+
+
+def test_quick_plan_and_bad_input():
+    assert stages(QUICK)[0] == "collect:tr" and stages(QUICK)[-1] == "results"
+    assert "train:mstnn-slow" in stages(QUICK) and "collect:tr-perturbed" in stages(QUICK)
+    with pytest.raises(VMDNNError, match="unknown reproduction plan"):
+        get_plan("tiny")
+    result = CliRunner().invoke(app, ["reproduce", "--quick", "--workers", "0"])
+    assert result.exit_code != 0 and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_reproduce_runs_every_stage_then_resumes(tmp_path):
+    plan = get_plan("quick", data=tmp_path / "data", runs=tmp_path / "runs", results=tmp_path / "page" / "results.md")
+    from dataclasses import replace
+
+    plan = replace(plan, **TINY)
+    seen = []
+    state = reproduce(plan, on_stage=lambda name, what: seen.append((name, what)))
+    assert [n for n, w in seen if w == "done"] == stages(plan)
+    assert all(state["stages"][n]["done"] for n in stages(plan))
+    assert (tmp_path / "runs" / "mstnn-slow" / "eval.json").exists()
+    assert (tmp_path / "runs" / "occlusion.json").exists()
+    page = (tmp_path / "page" / "results.md").read_text()
+    for heading in ("Table 1", "Table 2", "Fig. 3", "Fig. 4-6", "Wall times"):
+        assert heading in page
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", page)
+    assert len(images) >= 4  # Fig. 3 and the analysis figures
+    for rel in images:
+        assert (tmp_path / "page" / rel).is_file(), rel
+    # run again: every stage but the page is skipped
+    seen.clear()
+    again = reproduce(plan, on_stage=lambda name, what: seen.append((name, what)))
+    assert [n for n, w in seen if w == "skip"] == stages(plan)[:-1]
+    assert again["stages"]["train:mstnn-slow"]["seconds"] == state["stages"]["train:mstnn-slow"]["seconds"]
+    assert Path(again["stages"]["results"]["files"][0]).exists()
