@@ -63,6 +63,8 @@ class RolloutTask:
     spec: TrialSpec
     occlude_from: int | None = None  # 1-based step from which the network sees zeros; None: never
     record: bool = False  # keep the Trial (images, state, commands, phases, activations)
+    guide: np.ndarray | None = None  # (T, 11) commands (the tutor's plan) blended into the network's
+    beta: float = 0.0  # the scene executes beta * guide + (1 - beta) * network (DAgger's mixture)
 
 
 @dataclass
@@ -93,8 +95,13 @@ def rollout_batch(
     record: bool = False,
     info: dict | None = None,
     width: int = BATCH_SIZE,
+    guides: np.ndarray | None = None,
+    beta: float = 0.0,
 ) -> list[RolloutResult]:
     """Run len(specs) trials closed loop, scene b playing specs[b]; one batched model step per step.
+
+    With `guides` (B, T, 11) the scene executes beta * guides + (1 - beta) * the network's command
+    (the network still runs on its own state); a recorded trial's commands are what was executed.
 
     The model always runs on max(width, B) rows (unused rows get zero images): torch's CPU matmuls
     round a row differently for different batch sizes (~1e-7), but not for different companions
@@ -126,6 +133,8 @@ def rollout_batch(
                 x[:B] = to_input(frames)
             log_probs, state, layer = model.step(x, state)  # (rows, 11, 10)
             command = channels.clip(decode(log_probs.exp()).double().numpy())[:B]  # (B, 11)
+            if guides is not None and beta > 0:
+                command = channels.clip(beta * guides[:, t - 1] + (1 - beta) * command)
             if record:
                 images[:, t - 1] = frames
                 for name in LAYERS:
@@ -200,8 +209,12 @@ def _do_batch(job: tuple[list[int], list[RolloutTask], int]) -> tuple[list[int],
     record = any(t.record for t in tasks)
     model = _model(first.checkpoint)
     info = {"condition": model.cfg.condition, "checkpoint": first.checkpoint}
+    guides = None
+    if first.guide is not None:
+        guides = np.stack([t.guide for t in tasks])
+        info["beta"] = first.beta
     results = rollout_batch(model, _envs(len(tasks)), [t.spec for t in tasks],
-                            first.occlude_from, record, info, width)  # fmt: skip
+                            first.occlude_from, record, info, width, guides, first.beta)  # fmt: skip
     for task, r in zip(tasks, results):
         if not task.record:
             r.trial = None
@@ -209,11 +222,11 @@ def _do_batch(job: tuple[list[int], list[RolloutTask], int]) -> tuple[list[int],
 
 
 def make_batches(tasks: Sequence[RolloutTask], workers: int, batch_size: int) -> list[tuple]:
-    """Group tasks by (checkpoint, occlusion) in order and cut each group into batches; a small
+    """Group tasks by (checkpoint, occlusion, guidance) in order and cut each group into batches; a small
     group is cut finer so that every worker gets a batch."""
     groups: dict[tuple, list[int]] = {}
     for i, t in enumerate(tasks):
-        groups.setdefault((t.checkpoint, t.occlude_from), []).append(i)
+        groups.setdefault((t.checkpoint, t.occlude_from, t.guide is not None, t.beta), []).append(i)
     jobs = []
     for idx in groups.values():
         size = max(1, min(batch_size, math.ceil(len(idx) / workers)))

@@ -40,6 +40,7 @@ TRAIN_DATA = Path("data/tr")  # `vmdnn collect --split tr`
 RUNS = Path("runs")  # runs/<condition>/
 PRETRAIN_RUNS = RUNS / "pretrain"  # runs/pretrain/<condition>/model.pt: the default --init
 FIT = "fit.json"
+ALTERNATE_SUFFIXES = ("-perturbed", "-onpolicy")  # <data><suffix>: other executions of the same trials
 
 OnProgress = Callable[[str, int, int, dict | None], None]  # (stage, epoch, epochs, record or None)
 
@@ -122,9 +123,15 @@ def open_loop_fit(model: VMDNN, trials: TrialSet, batch_size: int = 20) -> dict:
     for phase, (first, last) in PHASES.items():  # the median hides the moving phases: report each
         if first <= trials.n_steps:
             by_phase[phase] = joints[:, first - 1 : min(last, trials.n_steps)].median().item()
+    # the pose the hand closes in (the grasp phase's middle step): the largest arm-joint error of
+    # each trial, median and 90th percentile over the trials (a grasp misses when any joint is off)
+    grasp_step = min(sum(PHASES["grasp"]) // 2, trials.n_steps) - 1
+    pose = err[:, grasp_step, :7].amax(dim=-1)
     return {
         "n_trials": len(trials),
         "n_steps": trials.n_steps,
+        "grasp_pose_err_deg": pose.median().item(),
+        "grasp_pose_err_deg_p90": torch.quantile(pose.float(), 0.9).item(),
         "joint_err_deg": joints.median().item(),
         "joint_err_deg_p95": torch.quantile(joints.reshape(-1).float(), 0.95).item(),
         "joint_err_deg_by_phase": by_phase,
@@ -168,13 +175,14 @@ def prepare_training(
     lr: float | None = None,
     seed: int = 0,
     pretrain_runs: str | Path = PRETRAIN_RUNS,
-    perturbed: str | Path | None = None,
+    perturbed: str | Path | list | None = None,
     augment: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
-    `perturbed`: a folder of perturbed executions of the same trials (`vmdnn collect --perturbed`);
-    None uses `<data>-perturbed` when it exists, "none" trains on `data` alone. `augment` is the chance
+    `perturbed`: folders (a list, or comma-separated) of other executions of the same trials with the
+    same teaching signal (`vmdnn collect --perturbed`, `--on-policy`); None uses `<data>-perturbed`
+    and `<data>-onpolicy` where they exist, "none" trains on `data` alone. `augment` is the chance
     a drawn trial uses one of them (TrainConfig.augment).
 
     `init`: a checkpoint (model.pt, or a vision.pt for the vision pathway only); None picks
@@ -207,12 +215,17 @@ def prepare_training(
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
     notes = [f"data: {trials.describe()}"]
     alternates = None
-    if perturbed is None:
-        auto = Path(data).with_name(Path(data).name + "-perturbed")
-        perturbed = auto if auto.is_dir() and cfg.augment > 0 else "none"
-    if str(perturbed).lower() != "none":
-        alternates, note = load_alternates(trials, perturbed)
-        notes.append(note + f", each drawn with chance {cfg.augment:g}")
+    if perturbed is None:  # the robustness data beside the trials, when it was collected
+        base = Path(data)
+        found = [base.with_name(base.name + suffix) for suffix in ALTERNATE_SUFFIXES]
+        perturbed = [f for f in found if f.is_dir()] if cfg.augment > 0 else []
+    elif isinstance(perturbed, (str, Path)):
+        perturbed = [] if str(perturbed).lower() == "none" else [Path(f) for f in str(perturbed).split(",")]
+    parts = [load_alternates(trials, folder) for folder in perturbed]
+    if parts:
+        images = torch.cat([p[0][0] for p in parts])
+        alternates = (images, torch.cat([p[0][1] for p in parts]))
+        notes += [p[1] + f", each trial replaced by one with chance {cfg.augment:g}" for p in parts]
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
         init_desc = f"resumed (epoch {start})"
@@ -248,7 +261,7 @@ def load_alternates(trials: TrialSet, folder: str | Path) -> tuple[tuple[torch.T
     if not keep:
         raise VMDNNError(f"{alt.folder}: none of its trials matches one in {trials.folder}")
     idx = torch.tensor(keep)
-    note = f"perturbed: {len(keep)} executions of {len(set(base))} trials from {alt.folder}"
+    note = f"alternates: {len(keep)} executions of {len(set(base))} trials from {alt.folder}"
     return (alt.images[idx], torch.tensor(base)), note
 
 

@@ -2,6 +2,7 @@
 
     vmdnn collect --split tr --trials 200 --workers 2
     vmdnn collect --split tr --perturbed 2              # robustness data: data/tr-perturbed/
+    vmdnn collect --on-policy runs/mstnn-slow          # the network drives, the plan teaches: data/tr-onpolicy/
     vmdnn collect --sheet data/tr/trial_0000.mcap       # contact sheet PNG of one trial
     vmdnn collect --gestures docs/gestures.png          # contact sheet of all gestures x subjects
 """
@@ -29,6 +30,9 @@ def register(app: typer.Typer) -> None:
             int,
             typer.Option(help="instead: K perturbed executions of each trial, into OUT/<split>-perturbed/"),
         ] = 0,
+        on_policy: Annotated[Path | None, typer.Option(help="instead: roll out this run's network on the OUT/<split> trials (guided by their plans) into OUT/<split>-onpolicy/ (DAgger)")] = None,
+        beta: Annotated[float, typer.Option(help="with --on-policy: the scene executes beta * plan + (1 - beta) * network")] = 0.5,
+        iteration: Annotated[int, typer.Option(help="with --on-policy: the DAgger iteration, in the file names")] = 1,
         sheet: Annotated[Path | None, typer.Option(help="write a contact sheet PNG (and MP4) of this trial file and exit")] = None,
         gestures: Annotated[Path | None, typer.Option(help="write a contact sheet PNG of all gestures x subjects and exit")] = None,
     ) -> None:
@@ -42,7 +46,28 @@ def register(app: typer.Typer) -> None:
 
                 console.print(f"wrote {write_gesture_sheet(gestures)}")
                 return
+            if on_policy is not None:
+                _on_policy(on_policy, out / split, trials, workers, beta, iteration)
+                return
             _collect(split, trials, out, seed, workers, perturbed)
+
+
+def _on_policy(run: Path, data: Path, trials: int | None, workers: int, beta: float, iteration: int) -> None:
+    from vmdnn_cli.on_policy import collect_on_policy
+
+    bar = progress()
+    state = {"ok": 0}
+    with bar:
+        task = bar.add_task(f"on-policy {run.name}", total=None, info="")
+
+        def on_progress(done: int, total: int, result) -> None:
+            state["ok"] += bool(result.verdict.success)
+            bar.update(task, completed=done, total=total, info=f"blended run ok {state['ok']}/{done}")
+
+        s = collect_on_policy(run, data=data, trials=trials, workers=workers, beta=beta, iteration=iteration,
+                              on_progress=on_progress)  # fmt: skip
+    console.print(f"wrote {s['written']} on-policy trials to {s['folder']} (beta {beta}; blended runs "
+                  f"succeeded {100 * s['network_success']:.1f}%) in {s['wall_seconds']:.0f} s")  # fmt: skip
 
 
 def _sheet(path: Path) -> None:
