@@ -10,18 +10,18 @@ from vmdnn_cli.cli import app
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.reproduce import QUICK, get_plan, reproduce, stages
 
-TINY = dict(
-    collect_trials={"tr": 4, "pretrain": 2, "obj": 2, "sub": 2, "objxsub": 2},
-    perturbed=1,
-    pretrain_epochs=1,
-    train_epochs=2,
-    eval_trials=2,
-    occlusion_times=(66,),
-    occlusion_trials=2,
-    analyze_trials=4,
-    conditions=("cnn-fast", "mstnn-slow"),
-    workers=1,
-)
+TINY = {
+    "collect_trials": {"tr": 4, "pretrain": 2, "obj": 2, "sub": 2, "objxsub": 2},
+    "perturbed": 1,
+    "pretrain_epochs": 1,
+    "train_epochs": 2,
+    "eval_trials": 2,
+    "occlusion_times": (66,),
+    "occlusion_trials": 2,
+    "analyze_trials": 4,
+    "conditions": ("cnn-fast", "mstnn-slow"),
+    "workers": 1,
+}
 
 
 def test_quick_plan_and_bad_input():

@@ -24,8 +24,8 @@ from vmdnn_cli.dataset import load_trials
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.evaluate import check_checkpoint
 from vmdnn_cli.rollout import RolloutPool, RolloutResult, RolloutTask
-from vmdnn_cli.trial_log import Trial, write_trial
 from vmdnn_cli.training import CHECKPOINT, load_checkpoint
+from vmdnn_cli.trial_log import Trial, write_trial
 
 
 def collect_on_policy(
@@ -67,8 +67,14 @@ def collect_on_policy(
             phases=rec.phases,
             tutor_success=bool(r.verdict.success),  # how the blended run ended
             step_seconds=rec.step_seconds,
-            info={"source": "network-on-policy", "checkpoint": str(ckpt), "condition": condition,
-                  "beta": beta, "iteration": iteration, "judge": r.verdict.to_dict()},  # fmt: skip
+            info={
+                "source": "network-on-policy",
+                "checkpoint": str(ckpt),
+                "condition": condition,
+                "beta": beta,
+                "iteration": iteration,
+                "judge": r.verdict.to_dict(),
+            },
         )
         write_trial(out / f"{ts.names[i]}_o{iteration}.mcap", trial)
         ok += bool(r.verdict.success)

@@ -133,15 +133,22 @@ def write_results_page(plan, state: dict) -> list[Path]:
     lines = [
         f"# VMDNN reproduction: results ({plan.name} plan)",
         "",
-        f"Written by `vmdnn reproduce{' --quick' if plan.name == 'quick' else ''}` on "
-        f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC. Machine: {m.get('platform', '?')}, "
-        f"{m.get('cpu_cores', '?')} CPU cores, Python {m.get('python', '?')}, torch {m.get('torch', '?')}. "
-        f"Data in `{plan.data}`, runs in `{runs}`.",
+        (
+            f"Written by `vmdnn reproduce{' --quick' if plan.name == 'quick' else ''}` on "
+            f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC. Machine: {m.get('platform', '?')}, "
+            f"{m.get('cpu_cores', '?')} CPU cores, Python {m.get('python', '?')}, torch {m.get('torch', '?')}. "
+            f"Data in `{plan.data}`, runs in `{runs}`."
+        ),
         "",
     ]
     if plan.name != "full":
-        lines += ["**A small-scale run** (few trials, few epochs): it checks that the chain works, its "
-                  "numbers are not the reproduction. `vmdnn reproduce` runs the full scale.", ""]  # fmt: skip
+        lines += [
+            (
+                "**A small-scale run** (few trials, few epochs): it checks that the chain works, its "
+                "numbers are not the reproduction. `vmdnn reproduce` runs the full scale."
+            ),
+            "",
+        ]
     lines += _eval_tables(runs, conditions) + [""]
     lines += _fit_table(runs, conditions) + [""]
     occ_lines, files = _occlusion(runs, img, rel)

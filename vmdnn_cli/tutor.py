@@ -194,7 +194,7 @@ class Tutor:
     def _transit(self, spec: TrialSpec, moves: tuple) -> tuple:
         """Home -> high -> ready -> pre-grasp postures through the lowest transit that clears both
         objects: (q_high, q_ready, q_pre, approach, smallest clearance m, high_up m)."""
-        q_grasp, point, rot, pre, back, lift, _ = moves
+        q_grasp, _, rot, pre, back, lift, _ = moves
         approach = np.vstack([back[::-1][1:], q_grasp])
         q_pre = back[-1]
         q_ready, *_ = self.ik.solve(pre + np.array([0, 0, READY_UP]) - rot @ np.array(GRASP_POINT), rot, q_pre,
@@ -239,7 +239,7 @@ class Tutor:
         moves, transit = chosen
         if transit is None:
             transit = self._transit(spec, moves)
-        q_grasp, point, rot, pre, back, lift, err = moves
+        q_grasp, point, _, _, _, lift, err = moves
         q_high, q_ready, q_pre, approach, clearance, high_up = transit
         err = {**err, "clearance": clearance, "high_up": high_up}
         eye, tilt = c.eye_offset, c.eye_tilt
