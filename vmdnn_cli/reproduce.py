@@ -195,6 +195,13 @@ def _run_stage(name: str, plan: ReproducePlan, report: OnProgress, state: dict) 
     raise VMDNNError(f"unknown stage '{name}'")
 
 
+def write_page(plan: ReproducePlan) -> list[Path]:
+    """Only the results page, from whatever the stages have written so far (missing parts say so)."""
+    state = _load_state(plan.runs / STATE, plan)
+    state["machine"] = machine()
+    return write_results_page(plan, state)
+
+
 def reproduce(
     plan: ReproducePlan,
     on_progress: OnProgress | None = None,
