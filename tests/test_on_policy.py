@@ -20,7 +20,7 @@ def test_on_policy_trials_keep_the_plan_and_train_beside_the_data(tmp_path):
     assert near["written"] == far["written"] == 2
     for i, name in enumerate(tutor.names):
         a = read_trial(tmp_path / "near" / f"{name}_o1.mcap")
-        b = read_trial(tmp_path / "data" / "tr-onpolicy" / f"{name}_o1.mcap")
+        b = read_trial(tmp_path / "run" / "onpolicy" / f"{name}_o1.mcap")
         for t in (a, b):  # the teaching signal is the tutor's plan, whoever drove
             np.testing.assert_allclose(t.commands, tutor.commands[i].numpy(), atol=1e-5)
             assert t.info["source"] == "network-on-policy"
@@ -29,6 +29,6 @@ def test_on_policy_trials_keep_the_plan_and_train_beside_the_data(tmp_path):
         far_gap = np.abs(b.state[:, :9] - tutor.state[i, :, :9].numpy()).max()
         assert near_gap < 3.0 and far_gap > 10.0, (near_gap, far_gap)
     assert near["network_success"] == 1.0  # the blended run succeeds like the tutor's
-    job = prepare_training("mstnn-slow", data=tmp_path / "data" / "tr", out=tmp_path / "t", epochs=1,
+    job = prepare_training("mstnn-slow", data=tmp_path / "data" / "tr", out=tmp_path / "run", epochs=1,
                            pretrain_runs=tmp_path / "none")  # fmt: skip
-    assert job.alternates is not None and job.alternates[1].tolist() == [0, 1]  # <data>-onpolicy found
+    assert job.alternates is not None and job.alternates[1].tolist() == [0, 1]  # <run>/onpolicy found

@@ -4,13 +4,13 @@ A network trained on the tutor's images meets other images once its own commands
 and arm: the images of its own mistakes. Here the network drives the scene closed loop (blended
 with the tutor's plan: the scene executes beta * plan + (1 - beta) * network) and the images it
 produced are saved with the tutor's plan for the same configuration as the teaching signal, so
-that a further training (`vmdnn train`, which picks up `<data>-onpolicy` like `<data>-perturbed`)
-learns to give the tutor's commands from the views its own drift creates.
+that a further training of the same run (`vmdnn train`, which picks up `<run>/onpolicy/` as it
+picks up `<data>-perturbed/`) learns to give the tutor's commands from the views its own drift creates.
 
     summary = collect_on_policy("runs/mstnn-slow", data="data/tr", beta=0.5, workers=2)
     summary["written"], summary["network_success"]
 
-Files: `<out>/trial_NNNN_o<K>.mcap` (K = `iteration`), the collected trials' contract: images and
+Files: `<out>/trial_NNNN_o<K>.mcap` (default out: `<run>/onpolicy/`) (K = `iteration`), the collected trials' contract: images and
 state from the rollout, commands = the tutor's plan, `info.source == "network-on-policy"`.
 """
 
@@ -25,6 +25,8 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.evaluate import check_checkpoint
 from vmdnn_cli.rollout import RolloutPool, RolloutResult, RolloutTask
 from vmdnn_cli.training import CHECKPOINT, load_checkpoint
+
+ONPOLICY = "onpolicy"  # <run>/onpolicy/: the run's own on-policy trials, picked up by its training
 from vmdnn_cli.trial_log import Trial, write_trial
 
 
@@ -50,7 +52,7 @@ def collect_on_policy(
     ts = load_trials(data)
     n = len(ts) if trials is None else min(trials, len(ts))
     data = Path(data)
-    out = Path(out) if out is not None else data.with_name(data.name + "-onpolicy")
+    out = Path(out) if out is not None else run_dir / ONPOLICY
     out.mkdir(parents=True, exist_ok=True)
     tasks = [RolloutTask(str(ckpt), ts.specs[i], record=True, guide=ts.commands[i].double().numpy(), beta=beta)
              for i in range(n)]  # fmt: skip

@@ -65,14 +65,17 @@ def _fit_table(runs: Path, conditions) -> list[str]:
     for c in conditions:
         fit = _read(runs / c / "fit.json")
         if fit is None:
-            rows.append([c, "not run", "", "", "", ""])
+            rows.append([c, "not run", "", "", "", "", ""])
             continue
         phase = fit.get("joint_err_deg_by_phase", {})
         rows.append([c, str(fit.get("epoch")), _f(fit["joint_err_deg"], 2), _f(fit.get("joint_err_deg_p95"), 1),
-                     _f(phase.get("reach"), 2), f"{_f(fit['grasp_err'], 3)} / {_f(fit['foveation_err'], 3)}"])  # fmt: skip
+                     _f(phase.get("reach"), 2), _f(fit.get("grasp_pose_err_deg"), 1),
+                     f"{_f(fit['grasp_err'], 3)} / {_f(fit['foveation_err'], 3)}"])  # fmt: skip
     return ["## Open-loop fit on the training trials", "",
-            "Vision fed from the recorded trials; median |error| of the decoded outputs.", ""] + _table(
-        ["condition", "epochs", "joints (deg)", "joints p95 (deg)", "reach phase (deg)", "grasp / foveation (levels)"],
+            ("Vision fed from the recorded trials; median |error| of the decoded outputs (the grasp pose: "
+             "the largest arm-joint error at step 100, median over the trials)."), ""] + _table(
+        ["condition", "epochs", "joints (deg)", "joints p95 (deg)", "reach phase (deg)",
+         "grasp pose, worst arm joint (deg)", "grasp / foveation (levels)"],
         rows,
     )  # fmt: skip
 

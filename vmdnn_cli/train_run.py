@@ -40,7 +40,6 @@ TRAIN_DATA = Path("data/tr")  # `vmdnn collect --split tr`
 RUNS = Path("runs")  # runs/<condition>/
 PRETRAIN_RUNS = RUNS / "pretrain"  # runs/pretrain/<condition>/model.pt: the default --init
 FIT = "fit.json"
-ALTERNATE_SUFFIXES = ("-perturbed", "-onpolicy")  # <data><suffix>: other executions of the same trials
 
 OnProgress = Callable[[str, int, int, dict | None], None]  # (stage, epoch, epochs, record or None)
 
@@ -182,7 +181,7 @@ def prepare_training(
 
     `perturbed`: folders (a list, or comma-separated) of other executions of the same trials with the
     same teaching signal (`vmdnn collect --perturbed`, `--on-policy`); None uses `<data>-perturbed`
-    and `<data>-onpolicy` where they exist, "none" trains on `data` alone. `augment` is the chance
+    and `<out>/onpolicy` where they exist, "none" trains on `data` alone. `augment` is the chance
     a drawn trial uses one of them (TrainConfig.augment).
 
     `init`: a checkpoint (model.pt, or a vision.pt for the vision pathway only); None picks
@@ -215,10 +214,10 @@ def prepare_training(
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
     notes = [f"data: {trials.describe()}"]
     alternates = None
-    if perturbed is None:  # the robustness data beside the trials, when it was collected
+    if perturbed is None:  # the robustness data beside the trials and the run's own on-policy trials
         base = Path(data)
-        found = [base.with_name(base.name + suffix) for suffix in ALTERNATE_SUFFIXES]
-        perturbed = [f for f in found if f.is_dir()] if cfg.augment > 0 else []
+        found = [base.with_name(base.name + "-perturbed"), out / "onpolicy"]
+        perturbed = [f for f in found if f.is_dir() and any(f.glob("*.mcap"))] if cfg.augment > 0 else []
     elif isinstance(perturbed, (str, Path)):
         perturbed = [] if str(perturbed).lower() == "none" else [Path(f) for f in str(perturbed).split(",")]
     parts = [load_alternates(trials, folder) for folder in perturbed]

@@ -2,7 +2,7 @@
 
     vmdnn collect --split tr --trials 200 --workers 2
     vmdnn collect --split tr --perturbed 2              # robustness data: data/tr-perturbed/
-    vmdnn collect --on-policy runs/mstnn-slow          # the network drives, the plan teaches: data/tr-onpolicy/
+    vmdnn collect --on-policy runs/mstnn-slow          # the network drives, the plan teaches: runs/mstnn-slow/onpolicy/
     vmdnn collect --sheet data/tr/trial_0000.mcap       # contact sheet PNG of one trial
     vmdnn collect --gestures docs/gestures.png          # contact sheet of all gestures x subjects
 """
@@ -30,7 +30,7 @@ def register(app: typer.Typer) -> None:
             int,
             typer.Option(help="instead: K perturbed executions of each trial, into OUT/<split>-perturbed/"),
         ] = 0,
-        on_policy: Annotated[Path | None, typer.Option(help="instead: roll out this run's network on the OUT/<split> trials (guided by their plans) into OUT/<split>-onpolicy/ (DAgger)")] = None,
+        on_policy: Annotated[Path | None, typer.Option(help="instead: roll out this run's network on the OUT/<split> trials (guided by their plans) into RUN/onpolicy/ (DAgger)")] = None,
         beta: Annotated[float, typer.Option(help="with --on-policy: the scene executes beta * plan + (1 - beta) * network")] = 0.5,
         iteration: Annotated[int, typer.Option(help="with --on-policy: the DAgger iteration, in the file names")] = 1,
         sheet: Annotated[Path | None, typer.Option(help="write a contact sheet PNG (and MP4) of this trial file and exit")] = None,
