@@ -161,6 +161,15 @@ def write_results_page(plan, state: dict) -> list[Path]:
     files += ana_files
     rows = [[name, _f(s.get("seconds"), 1)] for name, s in state.get("stages", {}).items()]
     total = sum(s.get("seconds", 0) for s in state.get("stages", {}).values())
-    lines += ["## Wall times", ""] + _table(["stage", "seconds"], rows + [["total", _f(total, 1)]]) + [""]
+    lines += ["## Wall times", ""]
+    if rows:
+        lines += _table(["stage", "seconds"], rows + [["total", _f(total, 1)]]) + [""]
+    else:
+        why = (
+            f"Not recorded: no stage of `{runs / 'reproduce.json'}` ran through `vmdnn reproduce` (the "
+            "outputs above come from the stage commands run one by one; their times are in the run "
+            "folders' logs and in docs/training.md, docs/evaluation.md)."
+        )
+        lines += [why, ""]
     page.write_text("\n".join(lines))
     return [page, *files]
