@@ -16,6 +16,7 @@ from vmdnn_cli.analysis import (
     PHASE_STEPS,
     analyze,
     nearest_centroid_accuracy,
+    nearest_neighbour_accuracy,
     pick_fig5_trials,
     pick_fig6_trial,
     trial_labels,
@@ -65,6 +66,17 @@ def test_nearest_centroid_accuracy_separable_random_and_exact():
     x = rng.normal(size=(25, 4))
     yy = rng.integers(0, 3, 25)
     assert nearest_centroid_accuracy(x, yy, standardise_first=False) == pytest.approx(brute_force_loo(x, yy))
+
+
+def test_nearest_neighbour_credits_a_class_of_several_clusters():
+    rng = np.random.default_rng(1)
+    centres = rng.normal(0, 10, (8, 6))  # 8 tight clusters, 2 per class, far from each other
+    cluster = np.repeat(np.arange(8), 15)
+    x = centres[cluster] + rng.normal(0, 0.3, (120, 6))
+    y = cluster % 4  # class k = clusters k and k + 4: a centroid sits between them
+    assert nearest_neighbour_accuracy(x, y) == 1.0
+    assert nearest_centroid_accuracy(x, y) < 1.0
+    assert nearest_neighbour_accuracy(x, ["a"] * 120) is None
 
 
 def test_fig5_picks_four_targets_each_meant_by_two_gestures():

@@ -151,14 +151,31 @@ def nearest_centroid_accuracy(x: np.ndarray, y: Sequence, standardise_first: boo
     return float((d.argmin(1) == yi).mean())
 
 
-def separability(acts: dict[str, np.ndarray], labels: dict[str, list[str]]) -> dict:
-    """{layer: {phase: {label: LOO nearest-centroid accuracy}}} at PHASE_STEPS."""
+def nearest_neighbour_accuracy(x: np.ndarray, y: Sequence, standardise_first: bool = True) -> float | None:
+    """Leave-one-out accuracy of the single nearest other sample's class (Euclidean) on rows x (N, D).
+
+    Unlike the nearest centroid it credits a class made of several tight clusters (a gesture split
+    by subject, as t-SNE shows it). None when fewer than two classes."""
+    x = standardise(x) if standardise_first else np.asarray(x, np.float64)
+    y = np.asarray(y)
+    if len(np.unique(y)) < 2:
+        return None
+    sq = (x * x).sum(1)
+    d = sq[:, None] + sq[None] - 2 * x @ x.T
+    np.fill_diagonal(d, np.inf)
+    return float((y[d.argmin(1)] == y).mean())
+
+
+def separability(acts: dict[str, np.ndarray], labels: dict[str, list[str]], measure=None) -> dict:
+    """{layer: {phase: {label: LOO accuracy}}} at PHASE_STEPS; measure: nearest_centroid_accuracy
+    (default) or nearest_neighbour_accuracy."""
+    measure = measure or nearest_centroid_accuracy
     out: dict = {}
     for layer, a in acts.items():
         out[layer] = {}
         for phase, step in PHASE_STEPS.items():
             x = a[:, step - 1]
-            out[layer][phase] = {k: _round(nearest_centroid_accuracy(x, y)) for k, y in labels.items()}
+            out[layer][phase] = {k: _round(measure(x, y)) for k, y in labels.items()}
     return out
 
 
@@ -332,6 +349,7 @@ def analyze(
     acts = collect_activations(model, ts.images[:n], on_batch=lambda d, t: tick("activations", d, t))
     labels = trial_labels(specs)
     sep = separability(acts, labels)
+    sep_nn = separability(acts, labels, nearest_neighbour_accuracy)
     chance = {k: chance_level(y) for k, y in labels.items()}
 
     # Fig. 4: one t-SNE per layer x phase
@@ -397,13 +415,15 @@ def analyze(
         "trials": ts.names[:n],
         "seed": seed,
         "method": "leave-one-out nearest class centroid (Euclidean) on standardised activations, one "
-        "point per trial at each phase step; open loop on the recorded TR images",
+        "point per trial at each phase step; open loop on the recorded TR images; separability_1nn: "
+        "leave-one-out nearest neighbour, which credits classes made of several clusters",
         "phases": PHASE_STEPS,
         "layers": list(LAYERS.values()),
         "labels": LABELS,
         "n_classes": {k: len(set(y)) for k, y in labels.items()},
         "chance": {k: round(v, 3) for k, v in chance.items()},
         "separability": sep,
+        "separability_1nn": sep_nn,
         "claims": report.check_claims(sep, chance),
         "tsne": {"pca_dims": PCA_DIMS, "perplexity_fig4": p4, "perplexity_fig5": p5, "random_state": seed},
         "fig5_trials": [ts.names[i] for i in picked],

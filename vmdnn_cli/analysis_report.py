@@ -248,6 +248,13 @@ def analysis_markdown(result: dict) -> str:
                 f"| {layer} | {PHASE_TITLES[phase]} ({PHASE_STEPS[phase]}) | " + " | ".join(cells) + " |"
             )
     lines.append("| chance | | " + " | ".join(f"{chance[k]:.2f}" for k in labels) + " |")
+    if "separability_1nn" in result:
+        lines += ["", "## Separability (leave-one-out nearest neighbour: credits classes made of several clusters)",
+                  "", "| layer | phase (step) | " + " | ".join(labels) + " |", "|---|---|" + "---|" * len(labels)]  # fmt: skip
+        for layer, phases in result["separability_1nn"].items():
+            for phase, accs in phases.items():
+                cells = ["–" if accs[k] is None else f"{accs[k]:.2f}" for k in labels]
+                lines.append(f"| {layer} | {PHASE_TITLES[phase]} ({PHASE_STEPS[phase]}) | " + " | ".join(cells) + " |")
     lines += ["", "Classes: " + "; ".join(f"{k}: {v}" for k, v in LABELS.items()) + ".", "",
               ("Chance is the commonest class's share. Well below chance means not represented: TR is balanced "
                "(each object configuration comes with every gesture), so a trial left out is missing from its own "
