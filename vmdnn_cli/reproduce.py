@@ -199,7 +199,7 @@ def write_page(plan: ReproducePlan) -> list[Path]:
     """Only the results page, from whatever the stages have written so far (missing parts say so)."""
     state = _load_state(plan.runs / STATE, plan)
     state["machine"] = machine()
-    return write_results_page(plan, state)
+    return write_results_page(plan, state, page_only=True)
 
 
 def reproduce(

@@ -124,7 +124,7 @@ def _analysis(runs: Path, conditions, img: Path, rel: Path) -> tuple[list[str], 
     return out, files
 
 
-def write_results_page(plan, state: dict) -> list[Path]:
+def write_results_page(plan, state: dict, page_only: bool = False) -> list[Path]:
     """Write plan.results (Markdown) and copy its figures beside it; returns the files written."""
     runs, page = Path(plan.runs), Path(plan.results)
     page.parent.mkdir(parents=True, exist_ok=True)
@@ -137,7 +137,8 @@ def write_results_page(plan, state: dict) -> list[Path]:
         f"# VMDNN reproduction: results ({plan.name} plan)",
         "",
         (
-            f"Written by `vmdnn reproduce{' --quick' if plan.name == 'quick' else ''}` on "
+            f"Written by `vmdnn reproduce{' --quick' if plan.name == 'quick' else ''}"
+            f"{' --page-only' if page_only else ''}` on "
             f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC. Machine: {m.get('platform', '?')}, "
             f"{m.get('cpu_cores', '?')} CPU cores, Python {m.get('python', '?')}, torch {m.get('torch', '?')}. "
             f"Data in `{plan.data}`, runs in `{runs}`."
