@@ -15,8 +15,6 @@ With `record=N` the first N rollouts of each split are written as MCAP
 
 from __future__ import annotations
 
-import json
-import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -27,7 +25,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.rollout import BATCH_SIZE, RolloutPool, RolloutResult, RolloutTask
 from vmdnn_cli.splits import SPLIT_SIZES, make_split
-from vmdnn_cli.training import CHECKPOINT, load_checkpoint
+from vmdnn_cli.training import CHECKPOINT, load_checkpoint, write_json_atomic
 
 EVAL_SPLITS = ("tr", "obj", "sub", "objxsub")
 SPLIT_TITLES = {"tr": "TR", "obj": "OBJ", "sub": "SUB", "objxsub": "OBJ×SUB"}
@@ -143,13 +141,6 @@ def aggregate(records: Sequence[dict], wall_seconds: float | None = None) -> dic
 # ---------------------------------------------------------------- outputs
 def _fmt(x: float | None) -> str:
     return "–" if x is None else f"{x:.1f}"
-
-
-def write_json_atomic(obj: dict, path: Path) -> Path:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
 
 
 def eval_markdown(result: dict) -> str:

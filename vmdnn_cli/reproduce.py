@@ -16,7 +16,6 @@ continues from its checkpoint), so an interrupted reproduction goes on where it 
 from __future__ import annotations
 
 import json
-import os
 import platform
 import time
 from collections.abc import Callable
@@ -26,6 +25,7 @@ from pathlib import Path
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.results_page import write_results_page
+from vmdnn_cli.training import cpu_cores, write_json_atomic
 
 # on_progress(stage, done, total, info): one call per unit of work (trial, epoch, rollout, panel)
 OnProgress = Callable[[str, int, int, str], None]
@@ -101,10 +101,8 @@ def stages(plan: ReproducePlan) -> list[str]:
     names += [f"train:{c}" for c in plan.conditions]
     names += [f"eval:{c}" for c in plan.conditions]
     names += ["occlude"]
-    names += [f"analyze:{c}" for c in plan.conditions if c in ("mstnn-slow",)] or [
-        f"analyze:{plan.conditions[0]}"
-    ]
-    return names + ["results"]
+    analysed = "mstnn-slow" if "mstnn-slow" in plan.conditions else plan.conditions[0]  # Fig. 4/5's condition
+    return names + [f"analyze:{analysed}", "results"]
 
 
 def _load_state(path: Path, plan: ReproducePlan) -> dict:
@@ -122,19 +120,16 @@ def _load_state(path: Path, plan: ReproducePlan) -> dict:
 
 def _save_state(state: dict, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(state, indent=2) + "\n")
-    os.replace(tmp, path)
+    write_json_atomic(state, path)
 
 
 def machine() -> dict:
     import torch
 
-    affinity = getattr(os, "sched_getaffinity", None)
     return {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
-        "cpu_cores": len(affinity(0)) if affinity else os.cpu_count(),
+        "cpu_cores": cpu_cores(),
         "python": platform.python_version(),
         "torch": str(torch.__version__),
     }

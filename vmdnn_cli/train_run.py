@@ -16,8 +16,6 @@ then runs `open_loop_fit` and writes `<out>/fit.json`. Progress goes to a callba
 
 from __future__ import annotations
 
-import json
-import os
 import random
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -34,7 +32,14 @@ from vmdnn_cli.model import VMDNN, load_vision
 from vmdnn_cli.model_config import ModelConfig, get_condition
 from vmdnn_cli.timeline import PHASES
 from vmdnn_cli.train_config import TrainConfig, get_train_config
-from vmdnn_cli.training import CHECKPOINT, TrainResult, load_checkpoint, to_float_images, train
+from vmdnn_cli.training import (
+    CHECKPOINT,
+    TrainResult,
+    load_checkpoint,
+    to_float_images,
+    train,
+    write_json_atomic,
+)
 
 TRAIN_DATA = Path("data/tr")  # `vmdnn collect --split tr`
 RUNS = Path("runs")  # runs/<condition>/
@@ -262,12 +267,6 @@ def load_alternates(trials: TrialSet, folder: str | Path) -> tuple[tuple[torch.T
     idx = torch.tensor(keep)
     note = f"alternates: {len(keep)} executions of {len(set(base))} trials from {alt.folder}"
     return (alt.images[idx], torch.tensor(base)), note
-
-
-def write_json_atomic(obj: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)
 
 
 def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainRunResult:

@@ -90,10 +90,12 @@ def save_atomic(obj: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _write_json_atomic(obj: dict, path: Path) -> None:
+def write_json_atomic(obj: dict, path: Path) -> Path:
+    """JSON to a temporary file beside `path`, then renamed over it; returns `path`."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2) + "\n")
     os.replace(tmp, path)
+    return path
 
 
 def load_checkpoint(path: str | Path) -> dict:
@@ -119,6 +121,12 @@ def load_model(path: str | Path) -> tuple[VMDNN, dict]:
     return model.eval(), ckpt
 
 
+def cpu_cores() -> int:
+    """The CPU cores this process may use (its affinity on Linux; elsewhere all cores)."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity else os.cpu_count() or 1
+
+
 def set_threads(cfg: TrainConfig) -> int:
     """Use cfg.num_threads CPU threads; 0: half the cores this process may use, 1 to 4.
 
@@ -126,9 +134,7 @@ def set_threads(cfg: TrainConfig) -> int:
     busy process (measured on 2 shared cores: 2 threads 0.03 s a batch idle but 1.4 s beside another
     torch job; 1 thread 0.05 s either way), and the recurrent loop gains nothing from threads.
     """
-    affinity = getattr(os, "sched_getaffinity", None)  # Linux; elsewhere all cores
-    cores = len(affinity(0)) if affinity else os.cpu_count() or 1
-    n = cfg.num_threads or max(1, min(4, cores // 2))
+    n = cfg.num_threads or max(1, min(4, cpu_cores() // 2))
     if torch.get_num_threads() != n:
         torch.set_num_threads(n)
     return n
@@ -340,7 +346,7 @@ def train(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     config = {"condition": model.cfg.condition, "model": asdict(model.cfg), "train": cfg.to_dict()}
-    _write_json_atomic(config, out_dir / "config.json")
+    write_json_atomic(config, out_dir / "config.json")
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
         x = to_float_images(pick(idx, epoch), device)  # (B, T, 1, 48, 64)

@@ -68,6 +68,14 @@ def grasp_frame(obj: ObjectSpec, table_height: float, tilt_deg: float) -> tuple[
     return point, rot
 
 
+def _candidate(solved: tuple, point: np.ndarray, rot: np.ndarray, tilt: float, **extra) -> tuple:
+    """An IK solution (q, position, z-axis and x-axis errors) as a grasp candidate:
+    (cost, q deg, grasp point, palm rotation, errors)."""
+    q, pos_err, z_err, x_err = solved
+    cost = pos_err * 100 + z_err * 0.2 + x_err * 0.01
+    return cost, q, point, rot, {"pos_err": pos_err, "axis_err": z_err, "tilt": tilt, **extra}
+
+
 @dataclass
 class Plan:
     commands: np.ndarray  # (T, 11) analog commands, channels.CHANNELS order
@@ -127,10 +135,9 @@ class Tutor:
             for s in np.linspace(0, 1, steps + 1)[1:]:
                 o = ObjectSpec(obj.kind, x0 + s * (obj.x - x0), y0 + s * (obj.y - y0), yaw0 + s * (obj.yaw - yaw0))
                 point, rot = grasp_frame(o, self.cfg.table_height, tilt)
-                q, pos_err, z_err, x_err = self.ik.solve(point - rot @ np.array(GRASP_POINT), rot, q, iters=60)
-            q, pos_err, z_err, x_err = self.ik.solve(point - rot @ np.array(GRASP_POINT), rot, q, iters=100)
-            cost = pos_err * 100 + z_err * 0.2 + x_err * 0.01
-            yield cost, q, point, rot, {"pos_err": pos_err, "axis_err": z_err, "tilt": tilt, "continued": True}
+                q, *_ = self.ik.solve(point - rot @ np.array(GRASP_POINT), rot, q, iters=60)
+            solved = self.ik.solve(point - rot @ np.array(GRASP_POINT), rot, q, iters=100)
+            yield _candidate(solved, point, rot, tilt, continued=True)
 
     def grasp_candidates(self, obj: ObjectSpec) -> Iterator[tuple]:
         """Arm postures for grasping `obj`, preferred first, computed as they are asked for: the
@@ -146,9 +153,7 @@ class Tutor:
             palm = point - rot @ np.array(GRASP_POINT)
             score = np.linalg.norm(self.seeds_centre - point, axis=1) * 100 + (1 - self.seeds_rot[:, :, 2] @ rot[:, 2]) * 20
             for i in np.argsort(score)[:2]:
-                q, pos_err, z_err, x_err = self.ik.solve(palm, rot, self.seeds_q[i], iters=100)
-                cost = pos_err * 100 + z_err * 0.2 + x_err * 0.01
-                out.append((cost, q, point, rot, {"pos_err": pos_err, "axis_err": z_err, "tilt": tilt}))
+                out.append(_candidate(self.ik.solve(palm, rot, self.seeds_q[i], iters=100), point, rot, tilt))
         return out
 
     def line(self, q0, start, end, rot, n, z_weight=0.3, x_weight=0.05) -> tuple[np.ndarray, float]:

@@ -16,22 +16,9 @@ import typer
 from rich.table import Table
 
 from vmdnn_cli.analysis import FIG6_CONDITIONS, LABELS, OCCLUDE_AT, PHASE_STEPS, PHASE_TITLES, analyze
-from vmdnn_cli.cli.common import console, progress, user_errors
+from vmdnn_cli.cli.common import StageBars, console, progress, user_errors
 from vmdnn_cli.cli.train import CONDITION_HELP, say
 from vmdnn_cli.evaluate import RUNS, check_checkpoint, check_condition, check_trials
-
-
-class Stages:
-    """on_progress(done, total, stage) -> one rich bar per stage."""
-
-    def __init__(self, bar):
-        self.bar, self.tasks = bar, {}
-
-    def __call__(self, done: int, total: int, stage: str) -> None:
-        if stage not in self.tasks:
-            self.tasks[stage] = self.bar.add_task(stage, total=total, info="")
-        self.bar.update(self.tasks[stage], completed=done, total=total)
-
 
 SHORT = {"gesture": "gesture", "target": "target", "target_kind": "kind", "target_side": "side",
          "target_position": "position", "location": "location"}  # fmt: skip
@@ -105,7 +92,7 @@ def register(app: typer.Typer) -> None:
             check_checkpoint(run_dir, condition)  # before any output
             with progress() as bar:
                 result = analyze(condition, data, runs, out, trials, seed, run_dir=run_dir, fig6=fig6,
-                                 fig6_trial=fig6_trial, on_progress=Stages(bar))  # fmt: skip
+                                 fig6_trial=fig6_trial, on_progress=StageBars(bar))  # fmt: skip
         console.print(separability_table(result))
         if result["fig6"]["conditions"]:
             say(f"fig 6 trial {result['fig6']['trial']}: {result['fig6']['why']}")

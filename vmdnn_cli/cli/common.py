@@ -61,6 +61,18 @@ class RateColumn(ProgressColumn):
         return Text(text, style="progress.data.speed")
 
 
+class StageBars:
+    """on_progress(done, total, stage, info="") -> one bar per stage in a `progress()` bar."""
+
+    def __init__(self, bar: Progress):
+        self.bar, self.tasks = bar, {}
+
+    def __call__(self, done: int, total: int, stage: str, info: str = "") -> None:
+        if stage not in self.tasks:
+            self.tasks[stage] = self.bar.add_task(stage, total=total, info="")
+        self.bar.update(self.tasks[stage], completed=done, total=total, info=info)
+
+
 def progress() -> Progress:
     """A rich progress bar with count, rate, ETA and elapsed time."""
     return Progress(

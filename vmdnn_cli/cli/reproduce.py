@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from vmdnn_cli.cli.common import console, progress, user_errors
+from vmdnn_cli.cli.common import StageBars, console, progress, user_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -44,20 +44,18 @@ def register(app: typer.Typer) -> None:
                 console.print("wrote " + ", ".join(str(f) for f in write_page(plan)))
                 return
             bar = progress()
-            tasks: dict[str, int] = {}
+            bars = StageBars(bar)
 
             def on_stage(name: str, what: str) -> None:
                 if what == "skip":
                     console.print(f"[dim]{name}: done before, skipped[/]")
                 elif what == "done":
-                    for label, task in tasks.items():
+                    for label, task in bars.tasks.items():
                         if label.startswith(name):
                             bar.update(task, info="done")
 
             def on_progress(stage: str, done: int, total: int, info: str) -> None:
-                if stage not in tasks:
-                    tasks[stage] = bar.add_task(stage, total=total, info="")
-                bar.update(tasks[stage], completed=done, total=total, info=info)
+                bars(done, total, stage, info)
 
             with bar:
                 state = reproduce(plan, on_progress=on_progress, on_stage=on_stage)
