@@ -9,12 +9,15 @@ from typer.testing import CliRunner
 from vmdnn_cli.cli import app
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.reproduce import QUICK, get_plan, reproduce, stages
+from vmdnn_cli.train_config import DaggerConfig
+from vmdnn_cli.training import load_checkpoint
 
 TINY = {
     "collect_trials": {"tr": 4, "pretrain": 2, "obj": 2, "sub": 2, "objxsub": 2},
     "perturbed": 1,
     "pretrain_epochs": 1,
     "train_epochs": 2,
+    "dagger": DaggerConfig(rounds=1, epochs_per_round=1),
     "eval_trials": 2,
     "occlusion_times": (66,),
     "occlusion_trials": 2,
@@ -27,6 +30,9 @@ TINY = {
 def test_quick_plan_and_bad_input():
     assert stages(QUICK)[0] == "collect:tr" and stages(QUICK)[-1] == "results"
     assert "train:mstnn-slow" in stages(QUICK) and "collect:tr-perturbed" in stages(QUICK)
+    assert stages(QUICK).index("train:cnn-fast") < stages(QUICK).index("dagger:cnn-fast") < stages(QUICK).index(
+        "eval:cnn-fast"
+    )
     with pytest.raises(VMDNNError, match="unknown reproduction plan"):
         get_plan("tiny")
     result = CliRunner().invoke(app, ["reproduce", "--quick", "--workers", "0"])
@@ -44,10 +50,13 @@ def test_reproduce_runs_every_stage_then_resumes(tmp_path):
     assert [n for n, w in seen if w == "done"] == stages(plan)
     assert all(state["stages"][n]["done"] for n in stages(plan))
     assert (tmp_path / "runs" / "mstnn-slow" / "eval.json").exists()
+    assert state["stages"]["dagger:mstnn-slow"]["rounds"][0]["epoch"] == 3  # 2 epochs + one round of 1
+    assert load_checkpoint(tmp_path / "runs" / "mstnn-slow" / "model.pt")["epoch"] == 3
     assert (tmp_path / "runs" / "occlusion.json").exists()
     page = (tmp_path / "page" / "results.md").read_text()
-    for heading in ("Table 1", "Table 2", "Fig. 3", "Fig. 4-6", "Wall times"):
+    for heading in ("Table 1", "Table 2", "Fig. 3", "Fig. 4-6", "DAgger rounds", "Wall times"):
         assert heading in page
+    assert "| mstnn-slow | 1 | 0.3 |" in page  # the DAgger round's row
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", page)
     assert len(images) >= 4  # Fig. 3 and the analysis figures
     for rel in images:

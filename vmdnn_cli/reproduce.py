@@ -1,7 +1,7 @@
 """`vmdnn reproduce`: the whole study in one resumable chain, ending in a results page.
 
-    collect (all splits + perturbed TR) -> pretrain x4 -> train x4 -> eval x4 -> occlude -> analyze
-    -> results page (Table 1, Table 2, Fig. 3 beside the paper's numbers, the figures, the machine)
+    collect (all splits + perturbed TR) -> pretrain x4 -> train x4 -> DAgger rounds x4 -> eval x4
+    -> occlude -> analyze -> results page (Table 1, Table 2, Fig. 3 beside the paper's numbers, the figures, the machine)
 
 Two named plans: `FULL` (the paper's scale; data/, runs/, docs/results.md; hours on a 2-core CPU)
 and `QUICK` (the same chain at a small scale in a few minutes; data/quick/, runs/quick/,
@@ -25,6 +25,7 @@ from pathlib import Path
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.results_page import write_results_page
+from vmdnn_cli.train_config import DaggerConfig
 from vmdnn_cli.training import cpu_cores, write_json_atomic
 
 # on_progress(stage, done, total, info): one call per unit of work (trial, epoch, rollout, panel)
@@ -46,6 +47,8 @@ class ReproducePlan:
     """Perturbed executions of each TR trial (`vmdnn collect --perturbed`)."""
     pretrain_epochs: int | None = None  # None: pretraining's defaults
     train_epochs: int | None = None  # None: the default recipe's
+    dagger: DaggerConfig = DaggerConfig()
+    """DAgger rounds on each trained run before it is evaluated (`vmdnn dagger`; rounds=0: none)."""
     eval_trials: int | None = None  # None: 200 / 60 / 200 / 60
     occlusion_times: tuple[int, ...] = (51, 55, 61, 66, 86)
     occlusion_trials: int | None = None  # None: 80 TR, 60 OBJxSUB
@@ -72,6 +75,7 @@ QUICK = ReproducePlan(
     perturbed=1,
     pretrain_epochs=5,
     train_epochs=20,
+    dagger=DaggerConfig(rounds=1, epochs_per_round=5),
     eval_trials=4,
     occlusion_times=(66, 86),
     occlusion_trials=4,
@@ -99,6 +103,7 @@ def stages(plan: ReproducePlan) -> list[str]:
     )
     names += [f"pretrain:{c}" for c in plan.conditions]
     names += [f"train:{c}" for c in plan.conditions]
+    names += [f"dagger:{c}" for c in plan.conditions] if plan.dagger.rounds else []
     names += [f"eval:{c}" for c in plan.conditions]
     names += ["occlude"]
     analysed = "mstnn-slow" if "mstnn-slow" in plan.conditions else plan.conditions[0]  # Fig. 4/5's condition
@@ -166,6 +171,12 @@ def _run_stage(name: str, plan: ReproducePlan, report: OnProgress, state: dict) 
         return {
             "fit": {k: r.fit[k] for k in ("joint_err_deg", "joint_err_deg_p95", "grasp_err", "foveation_err")}
         }
+    if kind == "dagger":
+        from vmdnn_cli.dagger import run_dagger
+
+        r = run_dagger(arg, plan.dagger, run_dir=runs / arg, data=data / "tr", seed=plan.seed, workers=plan.workers,
+                       pretrain_runs=runs / "pretrain", on_progress=lambda st, d, n, i: report(f"{name} {st}", d, n, i))  # fmt: skip
+        return {"rounds": [{k: x.get(k) for k in ("round", "beta", "rollout_success", "epoch")} for x in r["rounds"]]}
     if kind == "eval":
         from vmdnn_cli.evaluate import evaluate
 

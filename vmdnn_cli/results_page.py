@@ -80,6 +80,27 @@ def _fit_table(runs: Path, conditions) -> list[str]:
     )  # fmt: skip
 
 
+def _dagger_table(runs: Path, conditions) -> list[str]:
+    rows = []
+    for c in conditions:
+        d = _read(runs / c / "dagger.json")
+        for r in (d or {}).get("rounds", []):
+            ok = r.get("rollout_success")
+            rows.append([c, str(r["round"]), f"{r['beta']:g}", "–" if ok is None else f"{100 * ok:.1f}",
+                         str(r.get("epoch", "–")), _f(r.get("fit", {}).get("grasp_pose_err_deg"), 1),
+                         _f((r.get("rollout_seconds") or 0) + (r.get("train_seconds") or 0), 0)])  # fmt: skip
+    out = ["## DAgger rounds before the evaluation (not in the paper)", ""]
+    if not rows:
+        return out + ["Not run (`vmdnn dagger`)."]
+    return out + [
+        ("Each round rolls the network out on the TR configurations (the scene executes beta x the "
+         "tutor's plan + (1 - beta) x the network), keeps those images with the tutor's plan as the "
+         "teaching signal and trains on; with beta 0 a round's rollout success is the closed-loop TR "
+         "success of the network before it."), "",
+    ] + _table(["condition", "round", "beta", "rollout success %", "epochs after", "grasp pose (deg)", "seconds"],
+               rows)  # fmt: skip
+
+
 def _occlusion(runs: Path, img: Path, rel: Path) -> tuple[list[str], list[Path]]:
     occ = _read(runs / "occlusion.json")
     out = ["## Fig. 3: success % with vision blanked from step T", ""]
@@ -155,6 +176,7 @@ def write_results_page(plan, state: dict, page_only: bool = False) -> list[Path]
         ]
     lines += _eval_tables(runs, conditions) + [""]
     lines += _fit_table(runs, conditions) + [""]
+    lines += _dagger_table(runs, conditions) + [""]
     occ_lines, files = _occlusion(runs, img, rel)
     lines += occ_lines + [""]
     ana_lines, ana_files = _analysis(runs, conditions, img, rel)

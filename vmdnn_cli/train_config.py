@@ -93,6 +93,40 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
 }
 
 
+@dataclass(frozen=True)
+class DaggerConfig:
+    """DAgger rounds after the default training (Ross et al. 2011; not in the paper, docs/training.md).
+
+    Each round the network drives the TR configurations closed loop, its images are saved with the
+    tutor's plan as the teaching signal, and training goes on for `epochs_per_round` more epochs.
+    """
+
+    rounds: int = 4
+    """Rounds after `vmdnn train` (measured in docs/training.md: success still rose after 3)."""
+    epochs_per_round: int = 300
+    """Further epochs of the default recipe after each round's rollouts."""
+    beta_first: float = 0.3
+    """Round 1: the scene executes beta * tutor's plan + (1 - beta) * network (DAgger's mixture)."""
+    beta_later: float = 0.0
+    """Rounds 2..: the network alone (Ross et al.'s beta_i = I(i = 1)); a round's rollout success
+    is then the closed-loop TR success of the previous round's network."""
+
+    def __post_init__(self) -> None:
+        if self.rounds < 0 or self.epochs_per_round < 1:
+            raise VMDNNError(
+                f"dagger: rounds must be >= 0 and epochs per round >= 1, got {self.rounds}, {self.epochs_per_round}"
+            )
+        for b in (self.beta_first, self.beta_later):
+            if not 0 <= b < 1:
+                raise VMDNNError(f"dagger: beta must be in [0, 1), got {b}")
+
+    def beta(self, round_: int) -> float:
+        return self.beta_first if round_ == 1 else self.beta_later
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
 def get_train_config(name: str = "default", **overrides) -> TrainConfig:
     """A named training recipe ('default' or 'paper'); `overrides` replace fields (e.g. epochs=10)."""
     if name not in TRAIN_CONFIGS:

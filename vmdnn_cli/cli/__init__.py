@@ -23,9 +23,9 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from vmdnn_cli.cli import analyze, collect, evaluate, occlude, pretrain, reproduce, train
+    from vmdnn_cli.cli import analyze, collect, dagger, evaluate, occlude, pretrain, reproduce, train
 
-    for module in (collect, pretrain, train, evaluate, occlude, analyze, reproduce):
+    for module in (collect, pretrain, train, dagger, evaluate, occlude, analyze, reproduce):
         module.register(app)
 
 
