@@ -123,8 +123,10 @@ def test_evaluate_writes_eval_json_md_and_recordings(runs):
     agg = data["aggregated"]
     assert agg["tr"]["n"] == 1 and agg["tr"]["pc_success"] == 0.0 and "wall_seconds" in agg["tr"]
     assert data["paper"]["pc_success"]["tr"] == 98.5
+    g = data["per_trial"][0]["spec"]["gesture"]
+    assert agg["tr"]["by_gesture"] == {g: {"n": 1, "pc_success": 0.0, "pc_confusion": agg["tr"]["pc_confusion"]}}
     md = (run / "eval.md").read_text()
-    assert "98.5" in md and "Table 2" in md and "| mstnn-slow (ours) |" in md
+    assert "98.5" in md and "Table 2" in md and "| mstnn-slow (ours) |" in md and "by gesture" in md
     trial = read_trial(run / "rollouts" / "objxsub" / "trial_0000.mcap")
     assert trial.info["source"] == "network" and set(trial.activations) == {
         "V_F",

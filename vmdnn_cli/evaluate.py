@@ -132,6 +132,14 @@ def aggregate(records: Sequence[dict], wall_seconds: float | None = None) -> dic
             reasons[r["reason"]] = reasons.get(r["reason"], 0) + 1
     out = {"n": n, "n_success": ok, "pc_success": pc(ok, n), "n_failures": n - ok, "n_confusion": conf,
            "pc_confusion": pc(conf, n - ok), "failure_reasons": reasons}  # fmt: skip
+    by_gesture: dict[str, list[dict]] = {}
+    for r in records:  # which gestures fail: left/right name a side, tall/long need the objects' shapes
+        by_gesture.setdefault((r.get("spec") or {}).get("gesture") or "none", []).append(r)
+    out["by_gesture"] = {
+        g: {"n": len(rs), "pc_success": pc(sum(r["success"] for r in rs), len(rs)),
+            "pc_confusion": pc(sum(r["confusion"] for r in rs), sum(not r["success"] for r in rs))}
+        for g, rs in sorted(by_gesture.items())
+    }  # fmt: skip
     if wall_seconds is not None:
         out["wall_seconds"] = round(wall_seconds, 2)
         out["seconds_per_trial"] = round(wall_seconds / n, 3) if n else None
@@ -187,6 +195,15 @@ def eval_markdown(result: dict) -> str:
         reasons = agg[s]["failure_reasons"]
         text = ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])) or "none"
         lines.append(f"- {SPLIT_TITLES[s]}: {text}")
+    gestures = sorted({g for s in result["splits"] for g in agg[s].get("by_gesture", {})})
+    if gestures:
+        lines += ["", "## Success % by gesture (confusion % of failures)", "",
+                  "| split | " + " | ".join(gestures) + " |", "|---|" + "---|" * len(gestures)]  # fmt: skip
+        for s in result["splits"]:
+            cells = agg[s].get("by_gesture", {})
+            lines.append(f"| {SPLIT_TITLES[s]} | " + " | ".join(
+                f"{_fmt(cells[g]['pc_success'])} ({_fmt(cells[g]['pc_confusion'])})" if g in cells else "–"
+                for g in gestures) + " |")  # fmt: skip
     lines += ["", f"Wall time {result['wall_seconds']:.0f} s with {result['workers']} worker(s)."]
     return "\n".join(lines) + "\n"
 
