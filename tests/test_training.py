@@ -146,3 +146,21 @@ def test_pretrain_vision_learns_and_initialises_a_model(tmp_path):
     fresh = model(seed=3)
     load_vision(fresh, ckpt["model"])
     torch.testing.assert_close(fresh.vf.weight, m.vf.weight)
+
+
+def test_attend_weight_scales_the_neck_at_steps_55_to_65():
+    from vmdnn_cli.training import kl_loss, loss_weight
+
+    assert loss_weight(TrainConfig(), 120) is None  # the paper's eq. 5
+    w = loss_weight(TrainConfig(attend_weight=10), 120)
+    assert w.shape == (120, 11)
+    assert (w[54:65, 7:9] == 10).all() and w[53, 7] == 1 and w[65, 8] == 1  # steps 55..65, neck only
+    assert w.sum() == 120 * 11 + 9 * 11 * 2
+    g = torch.Generator().manual_seed(0)
+    lp = torch.randn(2, 120, 11, 10, generator=g).log_softmax(-1)
+    y = torch.randn(2, 120, 11, 10, generator=g).softmax(-1)
+    kl = torch.nn.functional.kl_div(lp, y, reduction="none").sum(-1)  # (B, T, 11)
+    assert torch.allclose(kl_loss(lp, y, torch.ones(120, 11)), kl_loss(lp, y))
+    assert torch.allclose(kl_loss(lp, y, w), kl_loss(lp, y) + 9 * kl[:, 54:65, 7:9].sum() / 2)
+    with pytest.raises(VMDNNError, match="attend_weight"):
+        TrainConfig(attend_weight=0)

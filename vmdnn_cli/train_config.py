@@ -43,6 +43,10 @@ class TrainConfig:
     augment: float = 0.5
     """Chance that a drawn trial's images are replaced by one of its perturbed executions, when the
     data has them (`vmdnn collect --perturbed`; not in the paper, see docs/training.md)."""
+    attend_weight: float = 1.0
+    """Weight of the neck channels' KL at the attend and observe steps (55-65), where the head must
+    turn to the target before the tutor's images give it away; 1 is the paper's eq. 5 (see
+    docs/training.md)."""
     seed: int = 0
     """Seed of the order in which trials are drawn (the caller seeds the model's initialisation)."""
     num_threads: int = 0
@@ -62,6 +66,8 @@ class TrainConfig:
             )
         if not self.lr > 0:
             raise VMDNNError(f"train config: lr must be > 0, got {self.lr}")
+        if not self.attend_weight > 0:
+            raise VMDNNError(f"train config: attend_weight must be > 0, got {self.attend_weight}")
         if not 0 <= self.augment <= 1:
             raise VMDNNError(f"train config: augment must be in 0..1, got {self.augment}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:

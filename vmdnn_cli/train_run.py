@@ -181,6 +181,7 @@ def prepare_training(
     pretrain_runs: str | Path = PRETRAIN_RUNS,
     perturbed: str | Path | list | None = None,
     augment: float | None = None,
+    attend_weight: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -195,7 +196,8 @@ def prepare_training(
     model_cfg = get_condition(condition)
     overrides = {
         k: v
-        for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment))
+        for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
+                     ("attend_weight", attend_weight))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)

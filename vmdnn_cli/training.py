@@ -31,11 +31,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vmdnn_cli.channels import FOVEATION, GRASP, N_CHANNELS, N_JOINTS
+from vmdnn_cli.channels import ARM_JOINTS, FOVEATION, GRASP, N_CHANNELS, N_JOINTS
 from vmdnn_cli.encoding import N_REFS, decode, encode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VISION_PREFIXES, VMDNN, GestureClassifier
 from vmdnn_cli.model_config import config_from_dict
+from vmdnn_cli.timeline import PHASES
 from vmdnn_cli.train_config import TrainConfig
 
 CHECKPOINT = "model.pt"
@@ -73,9 +74,27 @@ def make_optimizer(params: list[tuple[str, nn.Parameter]], cfg: TrainConfig) -> 
     return torch.optim.Adam(groups, lr=cfg.lr)
 
 
-def kl_loss(log_probs: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Eq. 5: sum over steps and groups of KL(target || output), mean over the batch."""
-    return F.kl_div(log_probs, target, reduction="sum") / log_probs.shape[0]
+def kl_loss(log_probs: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Eq. 5: sum over steps and groups of KL(target || output), mean over the batch.
+
+    `weight` (T, groups), if given, scales each step's and group's KL (TrainConfig.attend_weight)."""
+    if weight is None:
+        return F.kl_div(log_probs, target, reduction="sum") / log_probs.shape[0]
+    kl = F.kl_div(log_probs, target, reduction="none").sum(-1)  # (B, T, groups)
+    return (kl * weight).sum() / log_probs.shape[0]
+
+
+NECK = slice(len(ARM_JOINTS), N_JOINTS)  # neck_pitch, neck_yaw
+
+
+def loss_weight(cfg: TrainConfig, n_steps: int) -> torch.Tensor | None:
+    """The (T, 11) KL weights of cfg: the neck channels at the attend and observe steps; None if all 1."""
+    if cfg.attend_weight == 1:
+        return None
+    w = torch.ones(n_steps, N_CHANNELS)
+    first, last = PHASES["attend"][0], PHASES["observe"][1]
+    w[first - 1 : min(last, n_steps), NECK] = cfg.attend_weight
+    return w
 
 
 def to_float_images(images_u8: torch.Tensor, device: torch.device | str) -> torch.Tensor:
@@ -348,6 +367,9 @@ def train(
     config = {"condition": model.cfg.condition, "model": asdict(model.cfg), "train": cfg.to_dict()}
     write_json_atomic(config, out_dir / "config.json")
 
+    weight = loss_weight(cfg, images.shape[1])
+    weight = None if weight is None else weight.to(device)
+
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
         x = to_float_images(pick(idx, epoch), device)  # (B, T, 1, 48, 64)
         y = targets[idx].to(device)  # (B, T, 11, 10)
@@ -355,7 +377,7 @@ def train(
         with torch.no_grad():  # open-loop errors of the decoded outputs
             err = (decode(log_probs.exp()) - decode(y)).abs()  # (B, T, 11)
         errors = {"joint": err[..., :N_JOINTS], "grasp": err[..., GRASP], "foveation": err[..., FOVEATION]}
-        return kl_loss(log_probs, y), {k: v.cpu() for k, v in errors.items()}
+        return kl_loss(log_probs, y, weight), {k: v.cpu() for k, v in errors.items()}
 
     def epoch_metrics(parts: list[dict]) -> dict:
         return {

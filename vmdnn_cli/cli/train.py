@@ -119,8 +119,17 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        attend_weight: Annotated[
+            float | None,
+            typer.Option(
+                help="Weight of the neck's loss at steps 55-65, where the head turns to the target "
+                "(default: the recipe's; 1 = the paper).",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
-        for option, value in (("--epochs", epochs), ("--batch-size", batch_size), ("--lr", lr)):
+        for option, value in (("--epochs", epochs), ("--batch-size", batch_size), ("--lr", lr),
+                              ("--attend-weight", attend_weight)):
             check_positive(option, value)
         with user_errors():
             job = prepare_training(
@@ -135,6 +144,7 @@ def register(app: typer.Typer) -> None:
                 seed=seed,
                 perturbed=perturbed,
                 augment=augment,
+                attend_weight=attend_weight,
             )
             for note in job.notes:
                 say(note)
