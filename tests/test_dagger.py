@@ -26,7 +26,7 @@ def trained(tmp_path_factory):
 
 def test_rounds_collect_train_and_resume(trained):
     run, data = trained / "run", trained / "data" / "tr"
-    cfg = DaggerConfig(rounds=2, epochs_per_round=1, beta_first=0.5)
+    cfg = DaggerConfig(rounds=2, epochs_per_round=1, beta_first=0.5, beta_later=0.0)
     state = run_dagger("cnn-fast", cfg, run_dir=run, data=data, workers=1, pretrain_runs=trained / "none")
     assert state["base_epoch"] == 2
     assert [r["round"] for r in state["rounds"]] == [1, 2]
@@ -45,12 +45,12 @@ def test_rounds_collect_train_and_resume(trained):
                        on_progress=lambda *a: seen.append(a))  # fmt: skip
     assert again["rounds"] == state["rounds"] and not seen
     assert (run / "onpolicy" / "trial_0000_o1.mcap").stat().st_mtime_ns == stamp
-    more = run_dagger("cnn-fast", DaggerConfig(rounds=3, epochs_per_round=1, beta_first=0.5), run_dir=run,
+    more = run_dagger("cnn-fast", DaggerConfig(rounds=3, epochs_per_round=1, beta_first=0.5, beta_later=0.0), run_dir=run,
                       data=data, workers=1, pretrain_runs=trained / "none")  # fmt: skip
     assert [r["epoch"] for r in more["rounds"]] == [3, 4, 5]
     # other settings than the finished rounds had: refused, nothing changed
     with pytest.raises(VMDNNError, match="epochs_per_round"):
-        run_dagger("cnn-fast", DaggerConfig(rounds=4, epochs_per_round=2, beta_first=0.5), run_dir=run, data=data,
+        run_dagger("cnn-fast", DaggerConfig(rounds=4, epochs_per_round=2, beta_first=0.5, beta_later=0.0), run_dir=run, data=data,
                    workers=1)  # fmt: skip
     with pytest.raises(VMDNNError, match="not 'mstnn-slow'"):
         run_dagger("mstnn-slow", cfg, run_dir=run, data=data, workers=1)

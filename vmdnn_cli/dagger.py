@@ -7,8 +7,8 @@ Gordon & Bagnell 2011) rolls the current network out on every TR configuration
 tutor's plan as the teaching signal, and trains the same run for more epochs on the trials plus all
 executions collected so far (`train_run.prepare_training` picks up `<run>/onpolicy/`).
 
-    state = run_dagger("mstnn-slow", DaggerConfig(rounds=4))    # after `vmdnn train -c mstnn-slow`
-    [r["rollout_success"] for r in state["rounds"]]              # rounds 2.. : closed-loop TR success
+    state = run_dagger("mstnn-slow", DaggerConfig(rounds=3))    # after `vmdnn train -c mstnn-slow`
+    [r["rollout_success"] for r in state["rounds"]]              # how the blended rollouts ended
 
 `<run>/dagger.json` records each round (beta, rollout success, epochs, seconds, fit) as it ends;
 a rerun skips finished rounds and resumes an interrupted one (its training continues from the

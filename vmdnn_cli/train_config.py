@@ -107,15 +107,17 @@ class DaggerConfig:
     tutor's plan as the teaching signal, and training goes on for `epochs_per_round` more epochs.
     """
 
-    rounds: int = 4
-    """Rounds after `vmdnn train` (measured in docs/training.md: success still rose after 3)."""
+    rounds: int = 3
+    """Rounds after `vmdnn train` (measured, docs/evaluation.md: mstnn-slow TR 22.0 -> 26.0 -> 33.5
+    -> 40.0 % over three rounds at beta 0.3)."""
     epochs_per_round: int = 300
     """Further epochs of the default recipe after each round's rollouts."""
     beta_first: float = 0.3
     """Round 1: the scene executes beta * tutor's plan + (1 - beta) * network (DAgger's mixture)."""
-    beta_later: float = 0.0
-    """Rounds 2..: the network alone (Ross et al.'s beta_i = I(i = 1)); a round's rollout success
-    is then the closed-loop TR success of the previous round's network."""
+    beta_later: float = 0.3
+    """Rounds 2..: the same mixture. 0 (the network alone, Ross et al.'s beta_i = 1[i = 1]) was
+    measured too and did not help (docs/evaluation.md); with 0 a round's rollout success is the
+    closed-loop TR success of the previous round's network."""
 
     def __post_init__(self) -> None:
         if self.rounds < 0 or self.epochs_per_round < 1:

@@ -1,7 +1,7 @@
 """`vmdnn dagger`: DAgger rounds on a trained run (the network drives, the tutor's plan teaches).
 
-    vmdnn dagger --condition mstnn-slow               # 4 rounds on runs/mstnn-slow (after `vmdnn train`)
-    vmdnn dagger -c mstnn-slow --rounds 6             # two more rounds on a run that had 4
+    vmdnn dagger --condition mstnn-slow               # 3 rounds on runs/mstnn-slow (after `vmdnn train`)
+    vmdnn dagger -c mstnn-slow --rounds 5             # two more rounds on a run that had 3
 
 Parses options and calls `dagger.run_dagger`; finished rounds are skipped, so the same command
 resumes an interrupted run. Prints one row per round and writes `<run>/dagger.json`.
