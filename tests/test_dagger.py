@@ -32,7 +32,9 @@ def test_rounds_collect_train_and_resume(trained):
     assert [r["round"] for r in state["rounds"]] == [1, 2]
     assert [r["beta"] for r in state["rounds"]] == [0.5, 0.0]
     assert [r["epoch"] for r in state["rounds"]] == [3, 4]
-    assert all(r["trained"] and r["rollouts"] == 2 and 0 <= r["rollout_success"] <= 1 for r in state["rounds"])
+    assert all(
+        r["trained"] and r["rollouts"] == 2 and 0 <= r["rollout_success"] <= 1 for r in state["rounds"]
+    )
     assert state["rounds"][1]["alternates"] == 4  # rounds 1 and 2, two trials each
     assert load_checkpoint(run / "model.pt")["epoch"] == 4
     names = sorted(p.name for p in (run / "onpolicy").glob("*.mcap"))
@@ -67,7 +69,9 @@ def test_bad_input_is_one_line(tmp_path, trained):
     ):
         result = runner.invoke(app, args)
         assert result.exit_code == 2, (args, result.output)
-        assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1, result.output
+        assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1, (
+            result.output
+        )
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "model.pt").write_bytes((trained / "run" / "model.pt").read_bytes())
     (tmp_path / "run" / "dagger.json").write_text("{not json")

@@ -58,7 +58,7 @@ def _load_state(path: Path, condition: str, cfg: DaggerConfig, base_epoch: int) 
 
 def run_dagger(
     condition: str,
-    cfg: DaggerConfig = DaggerConfig(),
+    cfg: DaggerConfig | None = None,
     run_dir: str | Path | None = None,
     data: str | Path = TRAIN_DATA,
     trials: int | None = None,
@@ -67,8 +67,10 @@ def run_dagger(
     pretrain_runs: str | Path = PRETRAIN_RUNS,
     on_progress: OnProgress | None = None,
 ) -> dict:
-    """Run the rounds of `cfg` not yet done on the trained run; returns the state of `<run>/dagger.json`."""
+    """Run the rounds of `cfg` (default: DaggerConfig()) not yet done on the trained run; returns the
+    state of `<run>/dagger.json`."""
     get_condition(condition)  # one-line error for an unknown condition
+    cfg = cfg if cfg is not None else DaggerConfig()
     report = on_progress or (lambda *a: None)
     run_dir = Path(run_dir) if run_dir is not None else RUNS / condition
     _, ckpt = check_checkpoint(run_dir, condition)  # one-line error: missing, foreign, not trained

@@ -1,7 +1,8 @@
 """`vmdnn reproduce`: the whole study in one resumable chain, ending in a results page.
 
     collect (all splits + perturbed TR) -> pretrain x4 -> train x4 -> DAgger rounds x4 -> eval x4
-    -> occlude -> analyze -> results page (Table 1, Table 2, Fig. 3 beside the paper's numbers, the figures, the machine)
+    -> occlude -> analyze -> results page (Table 1, Table 2, Fig. 3 beside the paper's numbers,
+    the DAgger rounds, the figures, the machine)
 
 Two named plans: `FULL` (the paper's scale; data/, runs/, docs/results.md; hours on a 2-core CPU)
 and `QUICK` (the same chain at a small scale in a few minutes; data/quick/, runs/quick/,
@@ -47,7 +48,7 @@ class ReproducePlan:
     """Perturbed executions of each TR trial (`vmdnn collect --perturbed`)."""
     pretrain_epochs: int | None = None  # None: pretraining's defaults
     train_epochs: int | None = None  # None: the default recipe's
-    dagger: DaggerConfig = DaggerConfig()
+    dagger: DaggerConfig = field(default_factory=DaggerConfig)
     """DAgger rounds on each trained run before it is evaluated (`vmdnn dagger`; rounds=0: none)."""
     eval_trials: int | None = None  # None: 200 / 60 / 200 / 60
     occlusion_times: tuple[int, ...] = (51, 55, 61, 66, 86)

@@ -35,13 +35,16 @@ def register(app: typer.Typer) -> None:
         ] = None,
         data: Annotated[Path, typer.Option(help="The TR trials the run was trained on.")] = Path("data/tr"),
         rounds: Annotated[int, typer.Option(help="Rounds in all (finished ones are skipped).")] = D.rounds,
-        epochs_per_round: Annotated[int, typer.Option(help="Further epochs after each round.")] = D.epochs_per_round,
+        epochs_per_round: Annotated[
+            int, typer.Option(help="Further epochs after each round.")
+        ] = D.epochs_per_round,
         beta_first: Annotated[
             float, typer.Option(help="Round 1 executes beta * tutor's plan + (1 - beta) * network.")
         ] = D.beta_first,
         beta: Annotated[float, typer.Option(help="The same mixture for rounds 2 and on.")] = D.beta_later,
         trials: Annotated[
-            int | None, typer.Option(help="Only the first N TR configurations (quick checks).", show_default=False)
+            int | None,
+            typer.Option(help="Only the first N TR configurations (quick checks).", show_default=False),
         ] = None,
         seed: Annotated[int, typer.Option(help="Seed of the trial order in training.")] = 0,
         workers: Annotated[int, typer.Option(help="Worker processes for the rollouts.")] = 2,
