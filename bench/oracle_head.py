@@ -24,13 +24,6 @@ import numpy as np
 HEAD = [0.0] * 7 + [1.0, 1.0, 0.0, 1.0]  # per channel: 1 = the plan's command (neck, foveation)
 
 
-class _ChannelMix(np.ndarray):
-    """A per-channel beta that `rollout_batch` takes for its scalar one (its `beta > 0` check)."""
-
-    def __gt__(self, other):
-        return bool(np.any(np.asarray(self) > other))
-
-
 def _part(args: tuple[str, str, int, int]) -> list[dict]:
     import torch
 
@@ -44,7 +37,7 @@ def _part(args: tuple[str, str, int, int]) -> list[dict]:
     model, _ = load_model(Path(run) / "model.pt")
     ts = load_trials(data)
     idx = list(range(part, len(ts), parts))
-    beta = np.array(HEAD).view(_ChannelMix)
+    beta = np.array(HEAD)  # rollout_batch takes a beta per channel
     envs = [VMDNNScene() for _ in range(BATCH_SIZE)]
     rows = []
     for i in range(0, len(idx), BATCH_SIZE):

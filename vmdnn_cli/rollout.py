@@ -96,12 +96,13 @@ def rollout_batch(
     info: dict | None = None,
     width: int = BATCH_SIZE,
     guides: np.ndarray | None = None,
-    beta: float = 0.0,
+    beta: float | np.ndarray = 0.0,
 ) -> list[RolloutResult]:
     """Run len(specs) trials closed loop, scene b playing specs[b]; one batched model step per step.
 
     With `guides` (B, T, 11) the scene executes beta * guides + (1 - beta) * the network's command
     (the network still runs on its own state); a recorded trial's commands are what was executed.
+    `beta` is one number or one per channel (11,), e.g. 1 on the neck only.
 
     The model always runs on max(width, B) rows (unused rows get zero images): torch's CPU matmuls
     round a row differently for different batch sizes (~1e-7), but not for different companions
@@ -133,7 +134,7 @@ def rollout_batch(
                 x[:B] = to_input(frames)
             log_probs, state, layer = model.step(x, state)  # (rows, 11, 10)
             command = channels.clip(decode(log_probs.exp()).double().numpy())[:B]  # (B, 11)
-            if guides is not None and beta > 0:
+            if guides is not None and np.any(np.asarray(beta) > 0):
                 command = channels.clip(beta * guides[:, t - 1] + (1 - beta) * command)
             if record:
                 images[:, t - 1] = frames

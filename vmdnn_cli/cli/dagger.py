@@ -18,6 +18,7 @@ from rich.table import Table
 from vmdnn_cli.cli.common import StageBars, console, progress, user_errors
 from vmdnn_cli.cli.train import CONDITION_HELP
 from vmdnn_cli.train_config import DaggerConfig
+from vmdnn_cli.train_run import RUNS
 
 D = DaggerConfig()
 
@@ -72,6 +73,6 @@ def register(app: typer.Typer) -> None:
         console.print(table)
         console.print("rollout success of a round with beta 0 is the closed-loop TR success of the round before; "
                       "`vmdnn eval` measures the last one")  # fmt: skip
-        run_dir = run if run is not None else Path("runs") / condition
+        run_dir = run if run is not None else RUNS / condition
         console.print(f"wrote {run_dir / 'dagger.json'}, {run_dir / 'model.pt'}, {run_dir / 'onpolicy'}/",
                       markup=False, highlight=False)  # fmt: skip
