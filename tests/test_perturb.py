@@ -7,7 +7,7 @@ import torch
 from vmdnn_cli.channels import FOVEATION, JOINTS, clip
 from vmdnn_cli.collect import CollectConfig, collect
 from vmdnn_cli.errors import VMDNNError
-from vmdnn_cli.perturb import MAX_OFFSET, Perturbation, draw_perturbation, smooth_noise
+from vmdnn_cli.perturb import ATTEND, GAZE, GAZE_DELAY, MAX_OFFSET, Perturbation, draw_perturbation, smooth_noise
 from vmdnn_cli.train_config import TrainConfig
 from vmdnn_cli.training import _alternate_picker
 from vmdnn_cli.trial_log import read_trial
@@ -45,6 +45,24 @@ def test_offsets_are_smooth_bounded_and_seeded():
     assert executed[:, FOVEATION].min() >= 1.0  # clipped into the channel ranges
 
 
+def test_gaze_delay_holds_the_head_then_turns_late():
+    n, zero, still = 120, np.zeros((120, 11)), {"neck": 0, "arm": 0, "grasp": 0, "foveation": 0}
+    plan = np.full((n, 11), 5.0)
+    plan[:, :9] = np.linspace(-20, 20, n)[:, None]  # every joint moves each step
+    plan = clip(plan)  # inside the joint limits, so apply()'s clip changes nothing
+    out = Perturbation(still, zero, gaze_delay=4).apply(plan)
+    rows = np.arange(n)
+    hold = (rows >= ATTEND - 1) & (rows < ATTEND + 3)  # steps 55..58
+    np.testing.assert_array_equal(out[hold][:, GAZE], np.repeat(plan[[ATTEND - 2]][:, GAZE], 4, axis=0))
+    np.testing.assert_array_equal(out[ATTEND + 3 :, GAZE], plan[ATTEND - 1 : n - 4, GAZE])  # 4 late
+    np.testing.assert_array_equal(out[: ATTEND - 1], plan[: ATTEND - 1])  # before attend: the plan
+    arm = [i for i in range(11) if i not in GAZE]
+    np.testing.assert_array_equal(out[:, arm], plan[:, arm])  # the arm and grasp keep the plan
+    delays = [draw_perturbation(np.random.default_rng(s), n).gaze_delay for s in range(200)]
+    assert 60 < sum(d == 0 for d in delays) < 140  # about half have one
+    assert {d for d in delays if d} <= set(range(GAZE_DELAY[0], GAZE_DELAY[1] + 1))
+
+
 def test_perturbed_collection_keeps_the_plan_as_teaching_signal(tmp_path):
     clean = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1))
     pert = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1, perturbed=2))
@@ -57,6 +75,11 @@ def test_perturbed_collection_keeps_the_plan_as_teaching_signal(tmp_path):
         assert np.abs(v.state[:, :9] - base.state[:, :9]).max() > 0.5  # executed: something else
         assert np.abs(v.images.astype(int) - base.images).mean() > 0.5  # ... and so seen differently
     assert np.abs(variants[0].images.astype(int) - variants[1].images).mean() > 0.1
+    for v in variants:  # a late gaze leaves the table centre in view: the head has not turned yet
+        delay = v.info["perturbation"]["gaze_delay"]
+        if delay:
+            neck = v.state[ATTEND - 1 : ATTEND - 1 + delay, 7:9]
+            assert np.ptp(neck, axis=0).max() < np.ptp(base.state[ATTEND - 1 : ATTEND - 1 + delay, 7:9], axis=0).max()
     again = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1, perturbed=2))
     assert (again.written, again.skipped) == (0, 2)
 

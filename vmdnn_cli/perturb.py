@@ -7,6 +7,13 @@ images, the changed images change the next commands, and the trial drifts away (
 smooth offsets, records the images that result, and keeps the *clean* plan as the teaching signal:
 from slightly wrong views the network must still produce the tutor's commands.
 
+Half the perturbations also start the head's turn to the target late (`gaze_delay`, 3-10 steps):
+the head and the zoom stay on the table centre from step 55, then follow the plan that much later.
+In the tutor's own trials the view turns towards the target from step 56 on, so a network can copy
+the turn it sees instead of deciding where to look; in a gaze-delayed trial the images keep both
+objects centred while the teaching signal already turns to the target, so the decision must come
+from the remembered gesture and the objects' shapes and sides (docs/training.md).
+
     >>> p = draw_perturbation(np.random.default_rng(0), n_steps=120)
     >>> executed = p.apply(plan.commands)          # (120, 11): what the scene is told to do
 """
@@ -18,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vmdnn_cli.channels import ARM_JOINTS, FOVEATION, GRASP, JOINTS, N_CHANNELS, clip
+from vmdnn_cli.timeline import PHASES
 
 # channel groups that are delayed together: the arm, the neck, grasp, foveation
 GROUPS = {
@@ -30,17 +38,29 @@ MAX_LAG = 2  # steps a group may run early (-) or late (+)
 # largest smooth offset per channel: degrees for the joints, levels for grasp / foveation
 MAX_OFFSET = np.array([4.0] * len(ARM_JOINTS) + [3.0, 3.0] + [0.3, 0.4])
 SMOOTH_STEPS = 12.0  # correlation time of the offsets, in steps
+GAZE = GROUPS["neck"] + GROUPS["foveation"]  # the channels that decide where the camera looks
+GAZE_DELAY = (3, 10)  # steps the turn to the target may start late (inclusive range)
+GAZE_DELAY_CHANCE = 0.5  # share of perturbations with a late turn
+ATTEND = PHASES["attend"][0]  # step 55: the plan's head starts turning to the target
 
 
 @dataclass(frozen=True)
 class Perturbation:
     lags: dict[str, int]  # group -> steps late (+) or early (-)
     offsets: np.ndarray  # (T, 11) smooth additive offsets
+    gaze_delay: int = 0  # steps the head's turn to the target (neck, foveation) starts late
 
     def apply(self, commands: np.ndarray) -> np.ndarray:
-        """The executed commands: each group's plan shifted by its lag, plus the offsets, clipped."""
+        """The executed commands: the gaze delayed, each group's plan shifted by its lag, plus the
+        offsets, clipped."""
         commands = np.asarray(commands, np.float64)
         n = len(commands)
+        if self.gaze_delay:  # from step ATTEND the gaze holds the step before's, then runs late
+            source = np.arange(n)
+            late = source >= ATTEND - 1  # 0-based rows of steps ATTEND..
+            source[late] = np.maximum(ATTEND - 2, source[late] - self.gaze_delay)
+            commands = commands.copy()
+            commands[:, GAZE] = commands[source][:, GAZE]
         out = commands.copy()
         for group, lag in self.lags.items():
             source = np.clip(np.arange(n) - lag, 0, n - 1)
@@ -48,7 +68,8 @@ class Perturbation:
         return clip(out + self.offsets[:n])
 
     def to_dict(self) -> dict:
-        return {"lags": dict(self.lags), "max_offset": np.abs(self.offsets).max(axis=0).round(3).tolist()}
+        return {"lags": dict(self.lags), "max_offset": np.abs(self.offsets).max(axis=0).round(3).tolist(),
+                "gaze_delay": self.gaze_delay}  # fmt: skip
 
 
 def smooth_noise(rng: np.random.Generator, n_steps: int, n_channels: int, tau: float) -> np.ndarray:
@@ -68,8 +89,13 @@ def smooth_noise(rng: np.random.Generator, n_steps: int, n_channels: int, tau: f
 
 
 def draw_perturbation(rng: np.random.Generator, n_steps: int, strength: float | None = None) -> Perturbation:
-    """A random perturbation; `strength` in 0..1 scales the offsets (None: drawn uniformly)."""
+    """A random perturbation; `strength` in 0..1 scales the offsets (None: drawn uniformly).
+
+    The gaze delay is drawn last, so lags and offsets are the ones drawn before it existed."""
     strength = rng.uniform(0.3, 1.0) if strength is None else strength
     lags = {group: int(rng.integers(-MAX_LAG, MAX_LAG + 1)) for group in GROUPS}
     offsets = smooth_noise(rng, n_steps, N_CHANNELS, SMOOTH_STEPS) * MAX_OFFSET * strength
-    return Perturbation(lags, offsets)
+    gaze_delay = 0
+    if rng.uniform() < GAZE_DELAY_CHANCE:
+        gaze_delay = int(rng.integers(GAZE_DELAY[0], GAZE_DELAY[1] + 1))
+    return Perturbation(lags, offsets, gaze_delay)

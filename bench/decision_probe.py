@@ -1,0 +1,147 @@
+"""Diagnostic: can the robot's eye tell the two boxes apart, and does a trained network use it?
+
+    python bench/decision_probe.py runs/mstnn-slow [--data data] [--seeds 3]
+
+Two measurements about the attend decision (docs/evaluation.md, "telling tall from long"):
+
+1. *Readable*: a small CNN (three strided convolutions, trained here from scratch) learns from the
+   tutor's view at step 55 (the table centre, before the head turns to the target) which side the
+   tall box is on. Trained on the TR trials, tested on OBJ and OBJ×SUB (random placements).
+   High test accuracy means the 64 × 48 image shows the shapes; it needs no trained run.
+2. *Used*: linear probes (logistic regression, trained on TR, tested on OBJ + OBJ×SUB) on the run's
+   open-loop activations per layer at steps 55-65: which side the tall box is on (all trials),
+   and which side the target is on when the gesture names a shape (tall, long), the decision the
+   head must make in attend. From step 56 on the tutor's images show the head turning to the
+   target, so late-step accuracy can come from that view, not from a decision.
+
+Prints both tables and writes `<run>/decision_probe.json`. Not a `vmdnn` command: an analysis of
+one failure, kept so that its numbers can be rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+STEPS = (55, 56, 57, 58, 60, 62, 65)
+LAYERS = ("V_S", "PFC", "M_S", "M_F")
+
+
+def tall_on_left(specs) -> np.ndarray:
+    out = []
+    for s in specs:
+        left = max(range(len(s.objects)), key=lambda i: s.objects[i].y)
+        out.append(int(s.objects[left].kind == "tall"))
+    return np.array(out)
+
+
+def target_on_left(specs) -> np.ndarray:
+    return np.array([int(s.objects[s.target].y == max(o.y for o in s.objects)) for s in specs])
+
+
+def names_shape(specs) -> np.ndarray:
+    return np.array([s.gesture in ("tall", "long") for s in specs])
+
+
+def readable(train_images, y_train, test_images, y_test, seed: int, epochs: int = 300) -> tuple[float, float]:
+    """Train / test accuracy of a small CNN on uint8 frames (N, 48, 64) -> tall box on the left."""
+    torch.manual_seed(seed)
+
+    def f(x):
+        return torch.as_tensor(x, dtype=torch.float32)[:, None] / 127.5 - 1
+
+    xtr, ytr, xte, yte = f(train_images), torch.as_tensor(y_train), f(test_images), torch.as_tensor(y_test)
+    net = nn.Sequential(
+        nn.Conv2d(1, 8, 5, 2, 2), nn.Tanh(), nn.Conv2d(8, 16, 5, 2, 2), nn.Tanh(),
+        nn.Conv2d(16, 16, 3, 2, 1), nn.Tanh(), nn.Flatten(), nn.Linear(16 * 6 * 8, 2),
+    )  # fmt: skip
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    for _ in range(epochs):
+        perm = torch.randperm(len(xtr))
+        for i in range(0, len(xtr), 32):
+            b = perm[i : i + 32]
+            loss = nn.functional.cross_entropy(net(xtr[b]), ytr[b])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        acc = [float((net(x).argmax(1) == y).float().mean()) for x, y in ((xtr, ytr), (xte, yte))]
+    return acc[0], acc[1]
+
+
+def linear_probe(x_train, y_train, x_test, y_test) -> float | None:
+    from sklearn.linear_model import LogisticRegression
+
+    if len(set(y_train.tolist())) < 2 or len(x_test) == 0:
+        return None
+    mu, sd = x_train.mean(0), x_train.std(0) + 1e-6
+    model = LogisticRegression(C=1.0, max_iter=2000).fit((x_train - mu) / sd, y_train)
+    return float(model.score((x_test - mu) / sd, y_test))
+
+
+def main() -> None:
+    from vmdnn_cli.analysis import collect_activations
+    from vmdnn_cli.dataset import load_trials
+    from vmdnn_cli.training import load_model
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--data", type=Path, default=Path("data"))
+    ap.add_argument("--seeds", type=int, default=3, help="CNN trainings for the readability figure")
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    tr = load_trials(a.data / "tr")
+    tests = [load_trials(a.data / split) for split in ("obj", "objxsub")]
+    te_specs = [s for t in tests for s in t.specs]
+    y_tr, y_te = tall_on_left(tr.specs), tall_on_left(te_specs)
+
+    view = 55  # the table centre: the plan's head starts turning at this step's command
+    frames_te = np.concatenate([t.images[:, view - 1].numpy() for t in tests])
+    cnn = [readable(tr.images[:, view - 1].numpy(), y_tr, frames_te, y_te, s) for s in range(a.seeds)]
+    print(f"readable at step {view}: small CNN, TR -> OBJ + OBJxSUB test accuracy "
+          + " / ".join(f"{te:.2f}" for _, te in cnn) + f" (train {min(tr_ for tr_, _ in cnn):.2f}+)")  # fmt: skip
+
+    model, _ = load_model(a.run / "model.pt")
+    acts_tr = collect_activations(model, tr.images)
+    acts_te = [collect_activations(model, t.images) for t in tests]
+    shape_tr, shape_te = names_shape(tr.specs), names_shape(te_specs)
+    side_tr, side_te = target_on_left(tr.specs), target_on_left(te_specs)
+    probes: dict[str, dict[str, dict[str, float | None]]] = {}
+    print(f"{'layer':5} {'step':>4}  tall-left  target-side (shape gestures)")
+    for layer in LAYERS:
+        probes[layer] = {}
+        for t in STEPS:
+            x_tr = acts_tr[layer][:, t - 1]
+            x_te = np.concatenate([b[layer][:, t - 1] for b in acts_te])
+            row = {
+                "tall_on_left": linear_probe(x_tr, y_tr, x_te, y_te),
+                "target_side_shape_gestures": linear_probe(
+                    x_tr[shape_tr], side_tr[shape_tr], x_te[shape_te], side_te[shape_te]
+                ),
+            }
+            probes[layer][str(t)] = row
+            print(f"{layer:5} {t:4d}  {row['tall_on_left']:9.2f}  {row['target_side_shape_gestures']:9.2f}")
+    out = {
+        "run": str(a.run),
+        "data": str(a.data),
+        "train_trials": len(tr),
+        "test_trials": len(te_specs),
+        "readable": {"step": view, "train_test_accuracy": cnn},
+        "linear_probes": probes,
+        "chance": {"tall_on_left": float(max(y_te.mean(), 1 - y_te.mean())),
+                   "target_side_shape_gestures": float(max(side_te[shape_te].mean(), 1 - side_te[shape_te].mean()))},
+        "seconds": round(time.perf_counter() - t0, 1),
+    }  # fmt: skip
+    (a.run / "decision_probe.json").write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {a.run / 'decision_probe.json'} in {out['seconds']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
