@@ -7,7 +7,15 @@ import torch
 from vmdnn_cli.channels import FOVEATION, JOINTS, clip
 from vmdnn_cli.collect import CollectConfig, collect
 from vmdnn_cli.errors import VMDNNError
-from vmdnn_cli.perturb import ATTEND, GAZE, GAZE_DELAY, MAX_OFFSET, Perturbation, draw_perturbation, smooth_noise
+from vmdnn_cli.perturb import (
+    ATTEND,
+    GAZE,
+    GAZE_DELAY,
+    MAX_OFFSET,
+    Perturbation,
+    draw_perturbation,
+    smooth_noise,
+)
 from vmdnn_cli.train_config import TrainConfig
 from vmdnn_cli.training import _alternate_picker
 from vmdnn_cli.trial_log import read_trial
@@ -79,7 +87,10 @@ def test_perturbed_collection_keeps_the_plan_as_teaching_signal(tmp_path):
         delay = v.info["perturbation"]["gaze_delay"]
         if delay:
             neck = v.state[ATTEND - 1 : ATTEND - 1 + delay, 7:9]
-            assert np.ptp(neck, axis=0).max() < np.ptp(base.state[ATTEND - 1 : ATTEND - 1 + delay, 7:9], axis=0).max()
+            assert (
+                np.ptp(neck, axis=0).max()
+                < np.ptp(base.state[ATTEND - 1 : ATTEND - 1 + delay, 7:9], axis=0).max()
+            )
     again = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1, perturbed=2))
     assert (again.written, again.skipped) == (0, 2)
 
