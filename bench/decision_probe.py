@@ -13,6 +13,10 @@ Two measurements about the attend decision (docs/evaluation.md, "telling tall fr
    and which side the target is on when the gesture names a shape (tall, long), the decision the
    head must make in attend. From step 56 on the tutor's images show the head turning to the
    target, so late-step accuracy can come from that view, not from a decision.
+3. *Turned without the view's help*: open loop on the gaze-delayed perturbed executions
+   (`<data>/tr-perturbed`, delay of 6 steps or more: the view stays on the table centre while the
+   plan turns), the run's neck error against the plan at steps 56-64, for shape and side gestures,
+   and how often its neck yaw moves the plan's way.
 
 Prints both tables and writes `<run>/decision_probe.json`. Not a `vmdnn` command: an analysis of
 one failure, kept so that its numbers can be rerun.
@@ -85,6 +89,44 @@ def linear_probe(x_train, y_train, x_test, y_test) -> float | None:
     return float(model.score((x_test - mu) / sd, y_test))
 
 
+def gaze_delayed_fit(model, folder: Path, min_delay: int = 6) -> dict | None:
+    """Neck error (deg, |pitch| + |yaw|) against the plan on gaze-delayed executions, open loop."""
+    from vmdnn_cli.channels import JOINTS
+    from vmdnn_cli.encoding import decode
+    from vmdnn_cli.trial_log import read_trial
+
+    trials = [read_trial(f) for f in sorted(folder.glob("*.mcap"))] if folder.is_dir() else []
+    trials = [t for t in trials if t.info.get("perturbation", {}).get("gaze_delay", 0) >= min_delay]
+    if not trials:
+        print(f"no gaze-delayed executions (delay >= {min_delay}) in {folder}: part 3 skipped")
+        return None
+    neck = [JOINTS.index("neck_pitch"), JOINTS.index("neck_yaw")]
+    x = torch.as_tensor(np.stack([t.images for t in trials]), dtype=torch.float32)[:, :, None] / 127.5 - 1
+    with torch.no_grad():
+        out = decode(model(x).exp().double()).numpy()
+    plan = np.stack([t.commands for t in trials])
+    seen = np.stack([t.state for t in trials])
+    shape = names_shape([t.spec for t in trials])
+    rows = {}
+    print(f"open loop on {len(trials)} gaze-delayed executions: neck error (deg) shape / side gestures,"
+          " plan's turn since step 54, yaw the plan's way")  # fmt: skip
+    for step in (56, 58, 60, 62, 64):
+        err = np.abs(out[:, step - 1, neck] - plan[:, step - 1, neck]).sum(1)
+        turn = np.abs(plan[:, step - 1, neck] - plan[:, 53, neck]).sum(1)
+        way = np.sign(plan[:, step - 1, neck[1]] - plan[:, 53, neck[1]]) == np.sign(
+            out[:, step - 1, neck[1]] - seen[:, step - 1, neck[1]]
+        )
+        rows[str(step)] = {
+            "error_shape": float(np.median(err[shape])), "error_side": float(np.median(err[~shape])),
+            "plan_turn": float(np.median(turn)),
+            "yaw_way_shape": float(way[shape].mean()), "yaw_way_side": float(way[~shape].mean()),
+        }  # fmt: skip
+        r = rows[str(step)]
+        print(f"  step {step}: {r['error_shape']:.1f} / {r['error_side']:.1f} of {r['plan_turn']:.1f}; "
+              f"{r['yaw_way_shape']:.2f} / {r['yaw_way_side']:.2f}")  # fmt: skip
+    return {"executions": len(trials), "min_delay": min_delay, "steps": rows}
+
+
 def main() -> None:
     from vmdnn_cli.analysis import collect_activations
     from vmdnn_cli.dataset import load_trials
@@ -128,7 +170,9 @@ def main() -> None:
             }
             probes[layer][str(t)] = row
             print(f"{layer:5} {t:4d}  {row['tall_on_left']:9.2f}  {row['target_side_shape_gestures']:9.2f}")
+    gaze = gaze_delayed_fit(model, a.data / "tr-perturbed")
     out = {
+        "gaze_delayed_open_loop": gaze,
         "run": str(a.run),
         "data": str(a.data),
         "train_trials": len(tr),
