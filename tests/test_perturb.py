@@ -66,14 +66,25 @@ def test_gaze_delay_holds_the_head_then_turns_late():
     np.testing.assert_array_equal(out[: ATTEND - 1], plan[: ATTEND - 1])  # before attend: the plan
     arm = [i for i in range(11) if i not in GAZE]
     np.testing.assert_array_equal(out[:, arm], plan[:, arm])  # the arm and grasp keep the plan
-    delays = [draw_perturbation(np.random.default_rng(s), n).gaze_delay for s in range(200)]
+    delays = [
+        draw_perturbation(np.random.default_rng(s), n, gaze_delay_chance=0.5).gaze_delay for s in range(200)
+    ]
     assert 60 < sum(d == 0 for d in delays) < 140  # about half have one
     assert {d for d in delays if d} <= set(range(GAZE_DELAY[0], GAZE_DELAY[1] + 1))
+    assert not any(
+        draw_perturbation(np.random.default_rng(s), n).gaze_delay for s in range(50)
+    )  # off by default
+    a, b = (
+        draw_perturbation(np.random.default_rng(9), n),
+        draw_perturbation(np.random.default_rng(9), n, gaze_delay_chance=1),
+    )
+    np.testing.assert_array_equal(a.offsets, b.offsets)  # the chance changes nothing else
+    assert a.lags == b.lags and b.gaze_delay > 0
 
 
 def test_perturbed_collection_keeps_the_plan_as_teaching_signal(tmp_path):
     clean = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1))
-    pert = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1, perturbed=2))
+    pert = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1, perturbed=2, gaze_delay=0.5))
     assert pert.folder == tmp_path / "tr-perturbed" and pert.written == 2
     base = read_trial(clean.folder / "trial_0000.mcap")
     variants = [read_trial(pert.folder / f"trial_0000_p{k}.mcap") for k in (1, 2)]
@@ -83,8 +94,9 @@ def test_perturbed_collection_keeps_the_plan_as_teaching_signal(tmp_path):
         assert np.abs(v.state[:, :9] - base.state[:, :9]).max() > 0.5  # executed: something else
         assert np.abs(v.images.astype(int) - base.images).mean() > 0.5  # ... and so seen differently
     assert np.abs(variants[0].images.astype(int) - variants[1].images).mean() > 0.1
-    for v in variants:  # a late gaze leaves the table centre in view: the head has not turned yet
-        delay = v.info["perturbation"]["gaze_delay"]
+    delays = [v.info["perturbation"]["gaze_delay"] for v in variants]
+    assert any(delays)  # this seed draws one (variant 1: 4 steps)
+    for v, delay in zip(variants, delays):  # a late gaze leaves the table centre in view: no turn yet
         if delay:
             neck = v.state[ATTEND - 1 : ATTEND - 1 + delay, 7:9]
             assert (
@@ -92,6 +104,10 @@ def test_perturbed_collection_keeps_the_plan_as_teaching_signal(tmp_path):
                 < np.ptp(base.state[ATTEND - 1 : ATTEND - 1 + delay, 7:9], axis=0).max()
             )
     again = collect(CollectConfig(split="tr", trials=1, out=tmp_path, workers=1, perturbed=2))
+    with pytest.raises(VMDNNError, match="--gaze-delay"):
+        collect(CollectConfig(split="tr", trials=1, out=tmp_path, gaze_delay=0.5))  # without --perturbed
+    with pytest.raises(VMDNNError, match="--gaze-delay"):
+        collect(CollectConfig(split="tr", trials=1, out=tmp_path, perturbed=1, gaze_delay=2.0))
     assert (again.written, again.skipped) == (0, 2)
 
 

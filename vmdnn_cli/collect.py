@@ -42,6 +42,7 @@ class CollectConfig:
     seed: int = 0
     workers: int = 2
     perturbed: int = 0  # >0: this many perturbed executions of each trial, in <out>/<split>-perturbed
+    gaze_delay: float = 0.0  # with perturbed: chance a perturbation also starts the head's turn late
 
 
 @dataclass
@@ -110,13 +111,13 @@ def _init_worker() -> None:
     _worker["tutor"] = Tutor()
 
 
-def _do_one(job: tuple[TrialSpec, str, int]) -> dict:
-    spec, path, variant = job
+def _do_one(job: tuple[TrialSpec, str, int, float]) -> dict:
+    spec, path, variant, gaze_delay = job
     t0 = time.perf_counter()
     perturbation = None
     if variant:  # seeded by the trial and the variant: a rerun redraws the same perturbation
         rng = np.random.default_rng([spec.seed, spec.index, variant, 7])
-        perturbation = draw_perturbation(rng, N_STEPS)
+        perturbation = draw_perturbation(rng, N_STEPS, gaze_delay_chance=gaze_delay)
     trial = run_tutor_trial(_worker["env"], _worker["tutor"], spec, perturbation)
     write_trial(path, trial)
     verdict = trial.info["judge"]
@@ -147,6 +148,10 @@ def collect(cfg: CollectConfig, on_progress: Callable[[dict, int, int], None] | 
         raise VMDNNError(f"--workers must be at least 1, got {cfg.workers}")
     if cfg.perturbed < 0:
         raise VMDNNError(f"--perturbed must be 0 or more, got {cfg.perturbed}")
+    if not 0 <= cfg.gaze_delay <= 1:
+        raise VMDNNError(f"--gaze-delay must be a chance in 0..1, got {cfg.gaze_delay}")
+    if cfg.gaze_delay and not cfg.perturbed:
+        raise VMDNNError("--gaze-delay applies to perturbed executions: give --perturbed K too")
     folder = Path(cfg.out) / (f"{cfg.split}-perturbed" if cfg.perturbed else cfg.split)
     _writable(folder)
     t0 = time.perf_counter()
@@ -154,10 +159,12 @@ def collect(cfg: CollectConfig, on_progress: Callable[[dict, int, int], None] | 
     if cfg.perturbed:
         specs = [s for s in specs if s.kind != "gesture"]  # a clip watched from home has no plan to perturb
         jobs = [
-            (s, str(folder / f"{s.name}_p{k}.mcap"), k) for s in specs for k in range(1, cfg.perturbed + 1)
+            (s, str(folder / f"{s.name}_p{k}.mcap"), k, cfg.gaze_delay)
+            for s in specs
+            for k in range(1, cfg.perturbed + 1)
         ]
     else:
-        jobs = [(s, str(folder / f"{s.name}.mcap"), 0) for s in specs]
+        jobs = [(s, str(folder / f"{s.name}.mcap"), 0, 0.0) for s in specs]
     todo = [j for j in jobs if not is_complete(j[1])]
     summary = CollectSummary(cfg.split, folder, skipped=len(jobs) - len(todo))
     if on_start:

@@ -7,12 +7,15 @@ images, the changed images change the next commands, and the trial drifts away (
 smooth offsets, records the images that result, and keeps the *clean* plan as the teaching signal:
 from slightly wrong views the network must still produce the tutor's commands.
 
-Half the perturbations also start the head's turn to the target late (`gaze_delay`, 3-10 steps):
-the head and the zoom stay on the table centre from step 55, then follow the plan that much later.
+With `gaze_delay_chance` > 0 (`vmdnn collect --perturbed K --gaze-delay P`; off by default) a
+perturbation also starts the head's turn to the target late with that chance (`gaze_delay`, 3-10
+steps): the head and the zoom stay on the table centre from step 55, then follow the plan that
+much later.
 In the tutor's own trials the view turns towards the target from step 56 on, so a network can copy
 the turn it sees instead of deciding where to look; in a gaze-delayed trial the images keep both
 objects centred while the teaching signal already turns to the target, so the decision must come
-from the remembered gesture and the objects' shapes and sides (docs/training.md).
+from the remembered gesture and the objects' shapes and sides. Measured, it did not help
+(docs/evaluation.md, item 7), so it is off by default.
 
     >>> p = draw_perturbation(np.random.default_rng(0), n_steps=120)
     >>> executed = p.apply(plan.commands)          # (120, 11): what the scene is told to do
@@ -40,7 +43,6 @@ MAX_OFFSET = np.array([4.0] * len(ARM_JOINTS) + [3.0, 3.0] + [0.3, 0.4])
 SMOOTH_STEPS = 12.0  # correlation time of the offsets, in steps
 GAZE = GROUPS["neck"] + GROUPS["foveation"]  # the channels that decide where the camera looks
 GAZE_DELAY = (3, 10)  # steps the turn to the target may start late (inclusive range)
-GAZE_DELAY_CHANCE = 0.5  # share of perturbations with a late turn
 ATTEND = PHASES["attend"][0]  # step 55: the plan's head starts turning to the target
 
 
@@ -88,14 +90,17 @@ def smooth_noise(rng: np.random.Generator, n_steps: int, n_channels: int, tau: f
     return y / np.maximum(np.abs(y).max(axis=0), 1e-9)
 
 
-def draw_perturbation(rng: np.random.Generator, n_steps: int, strength: float | None = None) -> Perturbation:
-    """A random perturbation; `strength` in 0..1 scales the offsets (None: drawn uniformly).
+def draw_perturbation(
+    rng: np.random.Generator, n_steps: int, strength: float | None = None, gaze_delay_chance: float = 0.0
+) -> Perturbation:
+    """A random perturbation; `strength` in 0..1 scales the offsets (None: drawn uniformly); with
+    chance `gaze_delay_chance` the head's turn to the target also starts late.
 
-    The gaze delay is drawn last, so lags and offsets are the ones drawn before it existed."""
+    The gaze delay is drawn last, so lags and offsets do not depend on the chance."""
     strength = rng.uniform(0.3, 1.0) if strength is None else strength
     lags = {group: int(rng.integers(-MAX_LAG, MAX_LAG + 1)) for group in GROUPS}
     offsets = smooth_noise(rng, n_steps, N_CHANNELS, SMOOTH_STEPS) * MAX_OFFSET * strength
     gaze_delay = 0
-    if rng.uniform() < GAZE_DELAY_CHANCE:
+    if rng.uniform() < gaze_delay_chance:
         gaze_delay = int(rng.integers(GAZE_DELAY[0], GAZE_DELAY[1] + 1))
     return Perturbation(lags, offsets, gaze_delay)

@@ -30,6 +30,10 @@ def register(app: typer.Typer) -> None:
             int,
             typer.Option(help="instead: K perturbed executions of each trial, into OUT/<split>-perturbed/"),
         ] = 0,
+        gaze_delay: Annotated[
+            float,
+            typer.Option(help="with --perturbed: chance an execution also starts the head's turn to the target 3-10 steps late (an experiment; docs/training.md)"),
+        ] = 0.0,
         on_policy: Annotated[Path | None, typer.Option(help="instead: roll out this run's network on the OUT/<split> trials (guided by their plans) into RUN/onpolicy/ (DAgger)")] = None,
         beta: Annotated[float, typer.Option(help="with --on-policy: the scene executes beta * plan + (1 - beta) * network")] = 0.5,
         iteration: Annotated[int, typer.Option(help="with --on-policy: the DAgger iteration, in the file names")] = 1,
@@ -49,7 +53,7 @@ def register(app: typer.Typer) -> None:
             if on_policy is not None:
                 _on_policy(on_policy, out / split, trials, workers, beta, iteration)
                 return
-            _collect(split, trials, out, seed, workers, perturbed)
+            _collect(split, trials, out, seed, workers, perturbed, gaze_delay)
 
 
 def _on_policy(run: Path, data: Path, trials: int | None, workers: int, beta: float, iteration: int) -> None:
@@ -80,10 +84,13 @@ def _sheet(path: Path) -> None:
     console.print(f"wrote {png}\nwrote {mp4}")
 
 
-def _collect(split: str, trials: int | None, out: Path, seed: int, workers: int, perturbed: int = 0) -> None:
+def _collect(
+    split: str, trials: int | None, out: Path, seed: int, workers: int, perturbed: int = 0, gaze_delay: float = 0.0
+) -> None:
     from vmdnn_cli.collect import CollectConfig, collect
 
-    cfg = CollectConfig(split=split, trials=trials, out=out, seed=seed, workers=workers, perturbed=perturbed)
+    cfg = CollectConfig(split=split, trials=trials, out=out, seed=seed, workers=workers, perturbed=perturbed,
+                        gaze_delay=gaze_delay)  # fmt: skip
     bar = progress()
     state = {}
 
@@ -106,7 +113,7 @@ def _collect(split: str, trials: int | None, out: Path, seed: int, workers: int,
     )
     for f in s.failures[:10]:
         console.print(f"  tutor failed: {f['name']}: {f['reason']}")
-    report = {"split": split, "seed": seed, "perturbed": perturbed, "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
+    report = {"split": split, "seed": seed, "perturbed": perturbed, "gaze_delay": gaze_delay, "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
               "tutor_success_rate": s.tutor_success_rate if s.written else None,
               "wall_seconds": round(s.wall_seconds, 2), "workers": workers, "failures": s.failures}  # fmt: skip
     (s.folder / "collect.json").write_text(json.dumps(report, indent=2))
