@@ -1,6 +1,6 @@
 """Diagnostic: can the robot's eye tell the two boxes apart, and does a trained network use it?
 
-    python bench/decision_probe.py runs/mstnn-slow [--data data] [--seeds 3]
+    python bench/decision_probe.py runs/mstnn-slow [--data data] [--seeds 3] [--perturbed FOLDER]
 
 Two measurements about the attend decision (docs/evaluation.md, "telling tall from long"):
 
@@ -14,7 +14,7 @@ Two measurements about the attend decision (docs/evaluation.md, "telling tall fr
    head must make in attend. From step 56 on the tutor's images show the head turning to the
    target, so late-step accuracy can come from that view, not from a decision.
 3. *Turned without the view's help*: open loop on the gaze-delayed perturbed executions
-   (`<data>/tr-perturbed`, delay of 6 steps or more: the view stays on the table centre while the
+   (`--perturbed`, default `<data>/tr-perturbed`, collected with `--gaze-delay`; delay of 6 steps or more: the view stays on the table centre while the
    plan turns), the run's neck error against the plan at steps 56-64, for shape and side gestures,
    and how often its neck yaw moves the plan's way.
 
@@ -136,6 +136,9 @@ def main() -> None:
     ap.add_argument("run", type=Path)
     ap.add_argument("--data", type=Path, default=Path("data"))
     ap.add_argument("--seeds", type=int, default=3, help="CNN trainings for the readability figure")
+    ap.add_argument(
+        "--perturbed", type=Path, default=None, help="gaze-delayed executions (default <data>/tr-perturbed)"
+    )
     a = ap.parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
@@ -170,7 +173,7 @@ def main() -> None:
             }
             probes[layer][str(t)] = row
             print(f"{layer:5} {t:4d}  {row['tall_on_left']:9.2f}  {row['target_side_shape_gestures']:9.2f}")
-    gaze = gaze_delayed_fit(model, a.data / "tr-perturbed")
+    gaze = gaze_delayed_fit(model, a.perturbed or a.data / "tr-perturbed")
     out = {
         "gaze_delayed_open_loop": gaze,
         "run": str(a.run),
