@@ -46,7 +46,9 @@ def tall_on_left(specs) -> np.ndarray:
 
 
 def target_on_left(specs) -> np.ndarray:
-    return np.array([int(s.objects[s.target].y == max(o.y for o in s.objects)) for s in specs])
+    from vmdnn_cli.analysis import target_side
+
+    return np.array([int(target_side(s) == "left") for s in specs])
 
 
 def names_shape(specs) -> np.ndarray:
@@ -55,12 +57,15 @@ def names_shape(specs) -> np.ndarray:
 
 def readable(train_images, y_train, test_images, y_test, seed: int, epochs: int = 300) -> tuple[float, float]:
     """Train / test accuracy of a small CNN on uint8 frames (N, 48, 64) -> tall box on the left."""
+    from vmdnn_cli.rollout import to_input  # uint8 (N, 48, 64) -> (N, 1, 48, 64) in [-1, 1]
+
     torch.manual_seed(seed)
-
-    def f(x):
-        return torch.as_tensor(x, dtype=torch.float32)[:, None] / 127.5 - 1
-
-    xtr, ytr, xte, yte = f(train_images), torch.as_tensor(y_train), f(test_images), torch.as_tensor(y_test)
+    xtr, ytr, xte, yte = (
+        to_input(train_images),
+        torch.as_tensor(y_train),
+        to_input(test_images),
+        torch.as_tensor(y_test),
+    )
     net = nn.Sequential(
         nn.Conv2d(1, 8, 5, 2, 2), nn.Tanh(), nn.Conv2d(8, 16, 5, 2, 2), nn.Tanh(),
         nn.Conv2d(16, 16, 3, 2, 1), nn.Tanh(), nn.Flatten(), nn.Linear(16 * 6 * 8, 2),
@@ -93,6 +98,7 @@ def gaze_delayed_fit(model, folder: Path, min_delay: int = 6) -> dict | None:
     """Neck error (deg, |pitch| + |yaw|) against the plan on gaze-delayed executions, open loop."""
     from vmdnn_cli.channels import JOINTS
     from vmdnn_cli.encoding import decode
+    from vmdnn_cli.training import to_float_images
     from vmdnn_cli.trial_log import read_trial
 
     trials = [read_trial(f) for f in sorted(folder.glob("*.mcap"))] if folder.is_dir() else []
@@ -101,7 +107,7 @@ def gaze_delayed_fit(model, folder: Path, min_delay: int = 6) -> dict | None:
         print(f"no gaze-delayed executions (delay >= {min_delay}) in {folder}: part 3 skipped")
         return None
     neck = [JOINTS.index("neck_pitch"), JOINTS.index("neck_yaw")]
-    x = torch.as_tensor(np.stack([t.images for t in trials]), dtype=torch.float32)[:, :, None] / 127.5 - 1
+    x = to_float_images(torch.from_numpy(np.stack([t.images for t in trials])), "cpu")
     with torch.no_grad():
         out = decode(model(x).exp().double()).numpy()
     plan = np.stack([t.commands for t in trials])

@@ -31,7 +31,7 @@ def main() -> None:
     from vmdnn_cli.encoding import decode
     from vmdnn_cli.rollout import BATCH_SIZE, rollout_batch
     from vmdnn_cli.scene import VMDNNScene
-    from vmdnn_cli.training import load_model
+    from vmdnn_cli.training import load_model, to_float_images
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path)
@@ -58,8 +58,8 @@ def main() -> None:
     at_target = np.array([r.verdict.nearest_at_grasp == ts.specs[i].target for i, r in zip(idx, results)])
     miss = ~ok & at_target
     with torch.no_grad():
-        x = ts.images[idx].float()[:, :, None] / 127.5 - 1
-        open_loop = decode(model(x).exp().double()).numpy()[:, GRASP_STEP - 1, :n]
+        open_loop = decode(model(to_float_images(ts.images[idx], "cpu")).exp().double()).numpy()
+    open_loop = open_loop[:, GRASP_STEP - 1, :n]
 
     def med(err):
         return np.round(np.median(np.abs(err), axis=0), 2).tolist() if len(err) else None
