@@ -8,6 +8,7 @@ from vmdnn_cli.judge import judge
 from vmdnn_cli.scene import HOME
 from vmdnn_cli.splits import make_split
 from vmdnn_cli.timeline import N_STEPS, PHASES
+from vmdnn_cli.tutor import ATTEND_HOLD, TABLE_TURN
 
 
 @pytest.mark.parametrize("index", [0, 57, 123])
@@ -33,10 +34,16 @@ def test_plan_follows_the_timeline(tutor):
     g0, g1 = PHASES["gesture"]
     assert np.allclose(c[g0 - 1 : g1], HOME)  # arms home and head at the screen while the clip plays
     assert np.abs(c[PHASES["task_space"][1] - 1, 7:9] - HOME[7:9]).max() > 5  # head turned to the table
+    t0, a0 = PHASES["task_space"][0], PHASES["attend"][0]
+    table = c[t0 + TABLE_TURN - 2, 7:9]  # ... within TABLE_TURN steps, and dwells there into attend
+    assert np.allclose(c[t0 + TABLE_TURN - 2 : a0 + ATTEND_HOLD - 1, 7:9], table)
+    assert not np.allclose(c[a0 + ATTEND_HOLD - 1, 7:9], table)  # then turns to the target ...
+    assert np.allclose(c[PHASES["attend"][1] - 1 : PHASES["observe"][1], 7:9], c[PHASES["attend"][1] - 1, 7:9])
     assert c[PHASES["observe"][1] - 1, 10] > c[PHASES["observe"][0] - 2, 10]  # foveation rises
     assert c[PHASES["reach"][1] - 1, 10] > c[PHASES["observe"][1] - 1, 10]  # ... and rises while reaching
     assert c[PHASES["reach"][1] - 1, 9] == 1.0 and c[PHASES["grasp"][1] - 1, 9] == 10.0  # hand closes in grasp
-    assert np.abs(np.diff(c[:, :9], axis=0)).max() < 25  # smooth: no jumps between steps (degrees)
+    assert np.abs(np.diff(c[:, :7], axis=0)).max() < 25  # smooth: no jumps between steps (degrees)
+    assert np.abs(np.diff(c[:, 7:9], axis=0)).max() < 30  # the head's 2-step turn to the table: ~27.5
 
 
 def test_judge_a_trial_where_the_robot_did_nothing(scene):

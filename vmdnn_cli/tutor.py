@@ -43,6 +43,13 @@ MIN_CLEARANCE = 0.01  # the arm keeps this far from the objects on its way to th
 FOVEA = {"observe": 3.0, "reach": 7.0}  # foveation level at the end of those phases
 MAX_POS_ERR, MAX_AXIS_ERR = 0.006, 12.0  # a feasible grasp pose: metres, degrees
 MAX_LIFT_ERR = 0.02  # the lift may fall short by this much (m)
+# Head timing inside the task-space and attend phases (DESIGN.md fixes only the phases' bounds):
+# the head turns to the table centre in the first TABLE_TURN steps of task space (51-54), dwells
+# there for the first ATTEND_HOLD steps of attend (55-60), then turns to the target by step 60.
+# 2 and 3 (six still frames of the table, 53-58, before the turn) were measured and did not help
+# (docs/evaluation.md, item 9), so the default is the whole phase for each turn.
+TABLE_TURN = 4
+ATTEND_HOLD = 0
 
 
 def min_jerk(n: int) -> np.ndarray:
@@ -260,8 +267,9 @@ class Tutor:
             cmd[last:, col] = end
 
         neck, arm, f, g = slice(7, 9), slice(0, 7), channels.FOVEATION, channels.GRASP
-        ramp(neck, *PHASES["task_space"], HOME[neck], neck_table)
-        ramp(neck, *PHASES["attend"], neck_table, neck_target)
+        t0, a0, a1 = PHASES["task_space"][0], *PHASES["attend"]
+        ramp(neck, t0, t0 + TABLE_TURN - 1, HOME[neck], neck_table)  # then the table is in view
+        ramp(neck, a0 + ATTEND_HOLD, a1, neck_table, neck_target)  # decide, then turn to the target
         ramp(f, *PHASES["observe"], HOME[f], FOVEA["observe"])
         ramp(f, *PHASES["reach"], FOVEA["observe"], FOVEA["reach"])
         r0, r1 = PHASES["reach"]  # 66..75 via a high pose to the ready pose, 76..85 to the pre-grasp, 86..95 onto it
