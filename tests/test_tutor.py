@@ -42,8 +42,7 @@ def test_plan_follows_the_timeline(tutor):
     assert c[PHASES["observe"][1] - 1, 10] > c[PHASES["observe"][0] - 2, 10]  # foveation rises
     assert c[PHASES["reach"][1] - 1, 10] > c[PHASES["observe"][1] - 1, 10]  # ... and rises while reaching
     assert c[PHASES["reach"][1] - 1, 9] == 1.0 and c[PHASES["grasp"][1] - 1, 9] == 10.0  # hand closes in grasp
-    assert np.abs(np.diff(c[:, :7], axis=0)).max() < 25  # smooth: no jumps between steps (degrees)
-    assert np.abs(np.diff(c[:, 7:9], axis=0)).max() < 30  # the head's 2-step turn to the table: ~27.5
+    assert np.abs(np.diff(c[:, :9], axis=0)).max() < 25  # smooth: no jumps between steps (degrees)
 
 
 def test_judge_a_trial_where_the_robot_did_nothing(scene):
