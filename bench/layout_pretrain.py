@@ -34,7 +34,7 @@ LAYOUT_STEPS = slice(53, 60)  # 0-based rows of steps 54..60: the table in view,
 def main() -> None:
     from vmdnn_cli.dataset import load_gesture_clips, load_trials
     from vmdnn_cli.model import GestureClassifier, act, leaky_scan
-    from vmdnn_cli.training import load_model, to_float_images
+    from vmdnn_cli.training import load_checkpoint, load_model, to_float_images
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("condition")
@@ -49,10 +49,9 @@ def main() -> None:
     torch.manual_seed(0)
     t0 = time.perf_counter()
     src = a.pretrained or Path("runs/pretrain") / a.condition
-    ckpt = torch.load(src / "model.pt", weights_only=False)
-    model, _ = load_model(src / "model.pt")
+    model, ckpt = load_model(src / "model.pt")
     gestures = GestureClassifier(model)
-    vision = torch.load(src / "vision.pt", weights_only=False)
+    vision = load_checkpoint(src / "vision.pt")
     gestures.head.load_state_dict(vision["head"])
     clips, labels = load_gesture_clips(a.pretrain_data)
     tr = load_trials(a.data)
