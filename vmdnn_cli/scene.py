@@ -30,8 +30,10 @@ from vmdnn_cli.robot import GRASP_POINT, HAND_JOINTS, derive_urdf, grasp_synergy
 from vmdnn_cli.scene_config import OBJECT_SIZES, SceneConfig
 from vmdnn_cli.spec import TrialSpec
 
-# Home posture (paper §IV-C): head towards the screen, right arm stretched sideways, hand open.
-HOME = np.array([-20.0, 80.0, 0.0, 20.0, 0.0, 0.0, 0.0, 15.0, 0.0, 1.0, 1.0])
+# Home posture (paper §IV-C): head towards the screen, right arm stretched sideways, hand open. The
+# head is pitched down and turned a little right so that the boxes on the table stay in view below
+# the gesture figure (docs/departures.md).
+HOME = np.array([-20.0, 80.0, 0.0, 20.0, 0.0, 0.0, 0.0, -19.0, -12.0, 1.0, 1.0])
 
 
 def eye_tilt_matrix(tilt_deg: float) -> np.ndarray:

@@ -43,8 +43,9 @@ class SceneConfig:
     table_height: float = -0.10
     table_centre: tuple[float, float] = (0.30, -0.08)
     table_half: tuple[float, float] = (0.18, 0.30)
-    # screen beyond the table, facing the robot, showing the gesture clip
-    screen_centre: tuple[float, float, float] = (1.10, 0.0, 0.22)
+    # screen beyond the table, facing the robot, showing the gesture clip; low and near enough that
+    # from the home posture the figure and the boxes share the view (docs/departures.md)
+    screen_centre: tuple[float, float, float] = (0.90, -0.05, -0.19)
     screen_size: tuple[float, float] = (0.88, 0.66)  # width, height (m)
     # workspace for object centres (x range, y range), inside the table and the arm's reach
     workspace_x: tuple[float, float] = (0.30, 0.325)
