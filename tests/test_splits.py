@@ -25,6 +25,10 @@ def test_tr_is_balanced_and_deterministic():
         assert TrialSpec.from_dict(s.to_dict()) == s
     targets = collections.Counter((s.target_object.kind, s.target_object.orientation) for s in tr)
     assert set(targets.values()) == {20}  # every type x orientation is a target equally often
+    layouts = collections.defaultdict(set)
+    for s in tr:
+        layouts[tuple((o.kind, o.x, o.y, o.orientation) for o in s.objects)].add(s.gesture)
+    assert len(layouts) == 50 and all(g == set(GESTURES) for g in layouts.values())  # the table never tells the target
 
 
 def test_target_rule():

@@ -88,7 +88,13 @@ def _subjects(rng: np.random.Generator, n: int, pool: tuple[str, ...]) -> list[s
 
 
 def tr_specs(seed: int, split: str = "tr", subjects: tuple[str, ...] = TRAINING_SUBJECTS) -> list[TrialSpec]:
-    """200 configurations: 5 locations x 2 assignments x 4 gestures x 5 orientation pairs."""
+    """200 configurations: 5 locations x 2 assignments x 5 orientation pairs x 4 gestures.
+
+    The layout (location, assignment, orientations) does not depend on the gesture: each of the 50
+    layouts is shown with all four gestures, so the table alone never tells which object is the
+    target (with the boxes in view during the gesture, a layout tied to one gesture let the network
+    learn the target from the table and not read the gesture; docs/evaluation.md, item 11).
+    """
     rng = np.random.default_rng([seed, _STREAM["tr"]])
     cells = list(itertools.product(range(len(PAIR_LOCATIONS)), range(2), range(len(GESTURES)), range(5)))
     order = rng.permutation(len(cells))
@@ -99,7 +105,7 @@ def tr_specs(seed: int, split: str = "tr", subjects: tuple[str, ...] = TRAINING_
         x, y_left, y_right = PAIR_LOCATIONS[loc]
         left_kind, right_kind = OBJECT_KINDS if assign == 0 else OBJECT_KINDS[::-1]
         o_left = ORIENTATIONS[(k + loc) % 5]  # every (location, assignment, gesture) sees all 5
-        o_right = ORIENTATIONS[(2 * k + assign + g + loc) % 5]
+        o_right = ORIENTATIONS[(2 * k + assign + loc) % 5]  # the same pair for every gesture
         objects = (_object(left_kind, x, y_left, o_left), _object(right_kind, x, y_right, o_right))
         specs.append(TrialSpec(split, index, seed, GESTURES[g], people[index], objects, location=loc))
     return specs
