@@ -33,7 +33,7 @@ LAYOUT_STEPS = slice(53, 60)  # 0-based rows of steps 54..60: the table in view,
 
 def main() -> None:
     from vmdnn_cli.dataset import load_gesture_clips, load_trials
-    from vmdnn_cli.model import GestureClassifier, act, leaky_scan
+    from vmdnn_cli.model import GestureClassifier
     from vmdnn_cli.training import load_checkpoint, load_model, to_float_images
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -61,8 +61,7 @@ def main() -> None:
     opt = torch.optim.Adam([*gestures.vision_parameters(), *head.parameters()], lr=2e-3)
 
     def pfc(images):
-        _, _, pfc_x = model.vision(to_float_images(images, "cpu"))
-        return act(leaky_scan(pfc_x, model.cfg.tau_pfc))  # (B, T, 20), no recurrence (stage (a))
+        return gestures.pfc(to_float_images(images, "cpu"))  # (B, T, 20), no recurrence (stage (a))
 
     n_steps = LAYOUT_STEPS.stop - LAYOUT_STEPS.start
     curve = []

@@ -235,11 +235,14 @@ class GestureClassifier(nn.Module):
         self.model = model
         self.head = nn.Linear(model.cfg.pfc_units, model.cfg.n_gestures)
 
+    def pfc(self, images: torch.Tensor) -> torch.Tensor:
+        """Images (B, T, 1, 48, 64) in [-1, 1] -> PFC's activations (B, T, 20) without recurrence."""
+        _, _, pfc_x = self.model.vision(images)
+        return act(leaky_scan(pfc_x, self.model.cfg.tau_pfc))
+
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Images (B, T, 1, 48, 64) in [-1, 1] -> gesture logits (B, T, 4) at every step."""
-        _, _, pfc_x = self.model.vision(images)
-        pfc = act(leaky_scan(pfc_x, self.model.cfg.tau_pfc))  # (B, T, 20), no recurrence
-        return self.head(pfc)
+        return self.head(self.pfc(images))
 
     classify = forward
 
