@@ -155,3 +155,18 @@ def test_pretrain_bad_inputs(tr):
     assert r.exit_code == 2 and "nowhere: no such data folder" in r.output
     r = vmdnn("pretrain", "--epochs", "0")
     assert r.exit_code == 2 and "--epochs must be > 0" in r.output
+
+
+def test_rehearsal_and_jitter(tr):
+    write_folder(tr / "data" / "pretrain", "grasp", n=2)
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--rehearse", "data/pretrain", "--jitter", "0.5")
+    assert r.exit_code == 0, r.output
+    assert "rehearsal: 2 grasp trials" in r.output and "image jitter 0.5" in r.output
+    out = tr / "runs" / "cnn-fast"
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["rehearsal"].startswith("2 grasp trials") and fit["n_trials"] == 4  # the fit is on TR alone
+    assert json.loads((out / "config.json").read_text())["train"]["jitter"] == 0.5
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--rehearse", "data/tr")
+    assert r.exit_code != 0 and "Traceback" not in r.output and r.output.startswith("error: ")
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--jitter", "2")
+    assert r.exit_code != 0 and "jitter must be in 0..1" in r.output

@@ -43,6 +43,10 @@ class TrainConfig:
     augment: float = 0.5
     """Chance that a drawn trial's images are replaced by one of its perturbed executions, when the
     data has them (`vmdnn collect --perturbed`; not in the paper, see docs/training.md)."""
+    jitter: float = 0.0
+    """Strength (0..1) of the image augmentation `augment.jitter`: each drawn trial's gesture is
+    replayed up to 6 steps later and 30 % slower or faster, with its contrast and brightness changed
+    (not in the paper, see docs/training.md)."""
     attend_weight: float = 1.0
     """Weight of the neck channels' KL at the attend and observe steps (55-65), where the head must
     turn to the target before the tutor's images give it away; 1 is the paper's eq. 5 (see
@@ -68,8 +72,9 @@ class TrainConfig:
             raise VMDNNError(f"train config: lr must be > 0, got {self.lr}")
         if not self.attend_weight > 0:
             raise VMDNNError(f"train config: attend_weight must be > 0, got {self.attend_weight}")
-        if not 0 <= self.augment <= 1:
-            raise VMDNNError(f"train config: augment must be in 0..1, got {self.augment}")
+        for name in ("augment", "jitter"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
 

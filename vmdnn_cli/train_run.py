@@ -158,6 +158,7 @@ class TrainJob:
     start_epoch: int  # epochs already done in out/model.pt
     notes: list[str] = field(default_factory=list)  # lines worth printing before training
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None  # perturbed images, base index
+    rehearsal: TrialSet | None = None  # grasp trials trained beside `trials` (--rehearse)
 
 
 @dataclass
@@ -182,13 +183,19 @@ def prepare_training(
     perturbed: str | Path | list | None = None,
     augment: float | None = None,
     attend_weight: float | None = None,
+    jitter: float | None = None,
+    rehearse: str | Path | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
     `perturbed`: folders (a list, or comma-separated) of other executions of the same trials with the
     same teaching signal (`vmdnn collect --perturbed`, `--on-policy`); None uses `<data>-perturbed`
     and `<out>/onpolicy` where they exist, "none" trains on `data` alone. `augment` is the chance
-    a drawn trial uses one of them (TrainConfig.augment).
+    a drawn trial uses one of them (TrainConfig.augment). `jitter` sets TrainConfig.jitter.
+
+    `rehearse`: a pretrain folder whose single-object grasp trials join the training set (random
+    placements all over the workspace, where TR has 5 pair locations; not in the paper, see
+    docs/training.md); None or "none": TR alone.
 
     `init`: a checkpoint (model.pt, or a vision.pt for the vision pathway only); None picks
     `<pretrain_runs>/<condition>/model.pt` if it exists, else trains from scratch; "none" forces scratch.
@@ -197,7 +204,7 @@ def prepare_training(
     overrides = {
         k: v
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
-                     ("attend_weight", attend_weight))
+                     ("attend_weight", attend_weight), ("jitter", jitter))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -220,6 +227,17 @@ def prepare_training(
         init_note = f"init: none ({default} not found): training from scratch; `vmdnn pretrain` makes it"
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
     notes = [f"data: {trials.describe()}"]
+    rehearsal = None
+    if rehearse is not None and str(rehearse).lower() != "none":
+        rehearsal = load_trials(rehearse, kind="grasp")
+        if rehearsal.n_steps != trials.n_steps:
+            raise VMDNNError(
+                f"--rehearse: {rehearsal.folder} has trials of {rehearsal.n_steps} steps, {trials.folder} of "
+                f"{trials.n_steps}"
+            )
+        notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials")
+    if cfg.jitter > 0:
+        notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
     alternates = None
     if perturbed is None:  # the robustness data beside the trials and the run's own on-policy trials
         base = Path(data)
@@ -240,7 +258,7 @@ def prepare_training(
         init_desc = str(init_path) if init_path else "scratch"
     if start >= cfg.epochs:
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
-    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates)
+    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal)
 
 
 def load_alternates(trials: TrialSet, folder: str | Path) -> tuple[tuple[torch.Tensor, torch.Tensor], str]:
@@ -281,10 +299,11 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         if on_progress is not None:
             on_progress("train", record["epoch"], epochs, record)
 
-    result = train(
-        job.model, job.trials.images, job.trials.targets, job.cfg, job.out, on_epoch=on_epoch,
-        alternates=job.alternates,
-    )  # fmt: skip
+    images, targets = job.trials.images, job.trials.targets
+    if job.rehearsal is not None:  # appended after the trials: the alternates' base indices still hold
+        images = torch.cat([images, job.rehearsal.images])
+        targets = torch.cat([targets, job.rehearsal.targets])
+    result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates)
     fit = open_loop_fit(job.model, job.trials)
     info = {
         "condition": job.condition,
@@ -293,6 +312,7 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         "skipped": job.trials.skipped,
         "init": job.init,
         "perturbed": None if job.alternates is None else int(job.alternates[1].numel()),
+        "rehearsal": None if job.rehearsal is None else f"{len(job.rehearsal)} grasp trials from {job.rehearsal.folder}",
         "seed": job.cfg.seed,
         "units": {"joint_err_deg": "deg", "grasp_err": "level", "foveation_err": "level"},
     }

@@ -31,6 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vmdnn_cli.augment import jitter
 from vmdnn_cli.channels import ARM_JOINTS, FOVEATION, GRASP, N_CHANNELS, N_JOINTS
 from vmdnn_cli.encoding import N_REFS, decode, encode
 from vmdnn_cli.errors import VMDNNError
@@ -188,6 +189,11 @@ def _prepare_targets(targets: torch.Tensor, images: torch.Tensor) -> torch.Tenso
 
 def _median(chunks: list[torch.Tensor]) -> float:
     return torch.cat([c.reshape(-1) for c in chunks]).median().item() if chunks else math.nan
+
+
+def _draw_generator(cfg: TrainConfig, idx: torch.Tensor, epoch: int) -> torch.Generator:
+    """The generator of one batch's image jitter, seeded by the run's seed, the epoch and the batch."""
+    return torch.Generator().manual_seed(cfg.seed * 15_485_863 + epoch * 32_452_843 + int(idx[0]) + 1)
 
 
 def _alternate_picker(
@@ -371,7 +377,7 @@ def train(
     weight = None if weight is None else weight.to(device)
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
-        x = to_float_images(pick(idx, epoch), device)  # (B, T, 1, 48, 64)
+        x = to_float_images(jitter(pick(idx, epoch), cfg.jitter, _draw_generator(cfg, idx, epoch)), device)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         log_probs = model(x)  # (B, T, 11, 10)
         with torch.no_grad():  # open-loop errors of the decoded outputs
@@ -435,7 +441,8 @@ def pretrain_vision(
     named = [(n, p) for n, p in classifier.named_parameters() if n.startswith(trained)]
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
-        logits = classifier(to_float_images(clips[idx], device))  # (B, T, 4)
+        x = jitter(clips[idx], cfg.jitter, _draw_generator(cfg, idx, epoch))
+        logits = classifier(to_float_images(x, device))  # (B, T, 4)
         y = labels[idx].to(device)
         B, T = logits.shape[:2]
         loss = F.cross_entropy(logits.reshape(B * T, -1), y.repeat_interleave(T), reduction="sum") / B

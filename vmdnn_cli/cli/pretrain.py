@@ -47,6 +47,9 @@ def register(app: typer.Typer) -> None:
             str, typer.Option("--condition", "-c", help="One of " + ", ".join(CONDITIONS) + ", or all.")
         ] = "all",
         seed: Annotated[int, typer.Option(help="Seed of the initial weights and the trial order.")] = 0,
+        jitter: Annotated[
+            float, typer.Option(help="Image jitter 0..1 of both stages (see `vmdnn train --jitter`).")
+        ] = 0.0,
     ) -> None:
         check_positive("--epochs", epochs)
         with user_errors():
@@ -54,7 +57,8 @@ def register(app: typer.Typer) -> None:
             for name in names:
                 with progress() as bar:
                     result = pretrain(
-                        name, data=data, out=out, epochs=epochs, seed=seed, on_progress=epoch_bar(bar, name)
+                        name, data=data, out=out, epochs=epochs, seed=seed, jitter=jitter,
+                        on_progress=epoch_bar(bar, name),
                     )
                 say(f"{name}:")
                 for stage in (result.vision, result.grasp):

@@ -127,6 +127,21 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        jitter: Annotated[
+            float | None,
+            typer.Option(
+                help="Image jitter 0..1: each drawn trial's gesture re-timed and re-lit (default: the recipe's).",
+                show_default=False,
+            ),
+        ] = None,
+        rehearse: Annotated[
+            str | None,
+            typer.Option(
+                help="Pretrain folder whose grasp trials are trained beside the trials "
+                "(`vmdnn collect --split pretrain`); default none.",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
         for option, value in (("--epochs", epochs), ("--batch-size", batch_size), ("--lr", lr),
                               ("--attend-weight", attend_weight)):
@@ -145,6 +160,8 @@ def register(app: typer.Typer) -> None:
                 perturbed=perturbed,
                 augment=augment,
                 attend_weight=attend_weight,
+                jitter=jitter,
+                rehearse=rehearse,
             )
             for note in job.notes:
                 say(note)

@@ -1,0 +1,42 @@
+"""Image jitter (augment.py): the gesture phase re-timed, the rest of the trial untouched in time."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from vmdnn_cli.augment import GESTURE_STEPS, MAX_DELAY, jitter, time_indices
+from vmdnn_cli.errors import VMDNNError
+from vmdnn_cli.train_config import TrainConfig
+
+
+def test_time_indices_move_only_the_gesture_phase():
+    src = time_indices(500, 120, 1.0, torch.Generator().manual_seed(0))
+    assert src.shape == (500, 120)
+    assert torch.equal(src[:, GESTURE_STEPS:], torch.arange(GESTURE_STEPS, 120).expand(500, -1))
+    gesture = src[:, :GESTURE_STEPS]
+    assert gesture.min() == 0 and gesture.max() == GESTURE_STEPS - 1
+    assert (gesture.diff(dim=1) >= 0).all()  # time never runs backwards
+    delays = (gesture == 0).sum(dim=1) - 1  # steps the rest pose is held before the clip's frame 1
+    assert delays.max() >= MAX_DELAY - 1 and (gesture[:, 0] > 0).any()  # later and earlier both drawn
+    assert not torch.equal(gesture, torch.arange(GESTURE_STEPS).expand(500, -1))
+
+
+def test_jitter_is_seeded_and_keeps_the_frames_of_the_other_phases():
+    x = torch.randint(0, 256, (3, 120, 48, 64), dtype=torch.uint8)
+    assert jitter(x, 0.0, torch.Generator().manual_seed(0)) is x
+    a = jitter(x, 1.0, torch.Generator().manual_seed(1))
+    b = jitter(x, 1.0, torch.Generator().manual_seed(1))
+    assert a.dtype == torch.uint8 and a.shape == x.shape and torch.equal(a, b)
+    assert not torch.equal(a, x)
+    # after the gesture phase only the light changes: a linear map of each trial's frames (+ noise)
+    for i in range(3):
+        after, before = a[i, GESTURE_STEPS:].float().flatten(), x[i, GESTURE_STEPS:].float().flatten()
+        inside = (after > 5) & (after < 250)
+        r = torch.corrcoef(torch.stack([after[inside], before[inside]]))[0, 1]
+        assert r > 0.97
+
+
+def test_jitter_strength_is_checked():
+    with pytest.raises(VMDNNError, match="jitter must be in 0..1"):
+        TrainConfig(jitter=1.5)
