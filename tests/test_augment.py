@@ -8,6 +8,7 @@ import torch
 from vmdnn_cli.augment import GESTURE_STEPS, MAX_DELAY, jitter, time_indices
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.train_config import TrainConfig
+from vmdnn_cli.training import to_float_images
 
 
 def test_time_indices_move_only_the_gesture_phase():
@@ -24,17 +25,17 @@ def test_time_indices_move_only_the_gesture_phase():
 
 def test_jitter_is_seeded_and_keeps_the_frames_of_the_other_phases():
     x = torch.randint(0, 256, (3, 120, 48, 64), dtype=torch.uint8)
-    assert jitter(x, 0.0, torch.Generator().manual_seed(0)) is x
+    assert torch.equal(jitter(x, 0.0, torch.Generator().manual_seed(0)), to_float_images(x, "cpu"))
     a = jitter(x, 1.0, torch.Generator().manual_seed(1))
     b = jitter(x, 1.0, torch.Generator().manual_seed(1))
-    assert a.dtype == torch.uint8 and a.shape == x.shape and torch.equal(a, b)
-    assert not torch.equal(a, x)
-    # after the gesture phase only the light changes: a linear map of each trial's frames (+ noise)
+    assert a.dtype == torch.float32 and a.shape == (3, 120, 1, 48, 64) and torch.equal(a, b)
+    assert a.min() >= -1 and a.max() <= 1 and not torch.equal(a, to_float_images(x, "cpu"))
+    # after the gesture phase only the light changes: each trial's frames through one linear map
     for i in range(3):
-        after, before = a[i, GESTURE_STEPS:].float().flatten(), x[i, GESTURE_STEPS:].float().flatten()
-        inside = (after > 5) & (after < 250)
+        after, before = a[i, GESTURE_STEPS:].flatten(), x[i, GESTURE_STEPS:].float().flatten()
+        inside = (after > -0.99) & (after < 0.99)  # not clipped
         r = torch.corrcoef(torch.stack([after[inside], before[inside]]))[0, 1]
-        assert r > 0.97
+        assert r > 0.9999
 
 
 def test_jitter_strength_is_checked():

@@ -8,13 +8,13 @@ gesture phase the way people vary, without changing what the trial teaches:
 - time: the gesture-phase frames (steps 1-50, head and arms at home, so the teaching signal there
   does not depend on them) are replayed later or earlier by a few steps and slower or faster; frames
   before the first show the first (the rest pose), frames past the phase's end are dropped;
-- light: a per-trial contrast and brightness change of the whole sequence, and per-frame noise.
+- light: a per-trial contrast and brightness change of the whole sequence.
 
 Every draw is seeded by the caller's generator, so an epoch is reproducible.
 
     >>> x = torch.zeros(2, 120, 48, 64, dtype=torch.uint8)
-    >>> jitter(x, 1.0, torch.Generator().manual_seed(0)).shape
-    torch.Size([2, 120, 48, 64])
+    >>> jitter(x, 1.0, torch.Generator().manual_seed(0)).shape   # the model's input: float in [-1, 1]
+    torch.Size([2, 120, 1, 48, 64])
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ MAX_LEAD = 2  # steps earlier
 MAX_STRETCH = 0.3  # relative pace change at strength 1 (slower up to x1.3, faster down to x0.77)
 MAX_CONTRAST = 0.25
 MAX_BRIGHTNESS = 20.0  # intensity levels of 255
-NOISE_STD = 3.0
 
 
 def _uniform(n: int, lo: float, hi: float, g: torch.Generator) -> torch.Tensor:
@@ -47,14 +46,18 @@ def time_indices(n: int, n_steps: int, strength: float, g: torch.Generator) -> t
 
 
 def jitter(images: torch.Tensor, strength: float, g: torch.Generator) -> torch.Tensor:
-    """uint8 (B, T, H, W) -> uint8 (B, T, H, W) re-timed and re-lit; strength 0 returns `images`."""
-    if strength <= 0:
-        return images
+    """uint8 (B, T, H, W) -> the model's input, float (B, T, 1, H, W) in [-1, 1], re-timed and re-lit.
+
+    With strength 0 it equals `training.to_float_images(images)`.
+    """
     B, T = images.shape[:2]
+    if strength <= 0:
+        return images.float().div_(127.5).sub_(1.0).unsqueeze(2)
     src = time_indices(B, T, strength, g)
-    x = torch.gather(images, 1, src[:, :, None, None].expand_as(images)).float()
+    x = images[torch.arange(B)[:, None], src].float()  # (B, T, H, W): the re-timed sequence
     contrast = 1.0 + _uniform(B, -MAX_CONTRAST * strength, MAX_CONTRAST * strength, g)
     brightness = _uniform(B, -MAX_BRIGHTNESS * strength, MAX_BRIGHTNESS * strength, g)
-    x = (x - 128.0) * contrast[:, None, None, None] + 128.0 + brightness[:, None, None, None]
-    x = x + NOISE_STD * strength * torch.randn(x.shape, generator=g)
-    return x.round_().clamp_(0, 255).to(torch.uint8)
+    # ((x - 128) * contrast + 128 + brightness) / 127.5 - 1 as one multiply and one add
+    offset = (128.0 * (1.0 - contrast) + brightness) / 127.5 - 1.0
+    x.mul_((contrast / 127.5).view(B, 1, 1, 1)).add_(offset.view(B, 1, 1, 1))
+    return x.clamp_(-1.0, 1.0).unsqueeze(2)

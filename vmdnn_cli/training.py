@@ -377,7 +377,7 @@ def train(
     weight = None if weight is None else weight.to(device)
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
-        x = to_float_images(jitter(pick(idx, epoch), cfg.jitter, _draw_generator(cfg, idx, epoch)), device)
+        x = jitter(pick(idx, epoch), cfg.jitter, _draw_generator(cfg, idx, epoch)).to(device)  # (B, T, 1, H, W)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         log_probs = model(x)  # (B, T, 11, 10)
         with torch.no_grad():  # open-loop errors of the decoded outputs
@@ -441,8 +441,8 @@ def pretrain_vision(
     named = [(n, p) for n, p in classifier.named_parameters() if n.startswith(trained)]
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
-        x = jitter(clips[idx], cfg.jitter, _draw_generator(cfg, idx, epoch))
-        logits = classifier(to_float_images(x, device))  # (B, T, 4)
+        x = jitter(clips[idx], cfg.jitter, _draw_generator(cfg, idx, epoch)).to(device)
+        logits = classifier(x)  # (B, T, 4)
         y = labels[idx].to(device)
         B, T = logits.shape[:2]
         loss = F.cross_entropy(logits.reshape(B * T, -1), y.repeat_interleave(T), reduction="sum") / B
