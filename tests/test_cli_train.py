@@ -164,9 +164,28 @@ def test_rehearsal_and_jitter(tr):
     assert "rehearsal: 2 grasp trials" in r.output and "image jitter 0.5" in r.output
     out = tr / "runs" / "cnn-fast"
     fit = json.loads((out / "fit.json").read_text())
-    assert fit["rehearsal"].startswith("2 grasp trials") and fit["n_trials"] == 4  # the fit is on TR alone
+    assert fit["rehearse"] == "data/pretrain" and fit["rehearsal_trials"] == 2
+    assert fit["n_trials"] == 4  # the open-loop fit is on TR alone
     assert json.loads((out / "config.json").read_text())["train"]["jitter"] == 0.5
+    # more epochs on the run (DAgger rounds) keep its recipe
+    assert train_run.recipe_of(out) == {
+        "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
+        "freeze_vision": False, "rehearse": "data/pretrain",
+    }  # fmt: skip
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--rehearse", "data/tr")
     assert r.exit_code != 0 and "Traceback" not in r.output and r.output.startswith("error: ")
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--jitter", "2")
     assert r.exit_code != 0 and "jitter must be in 0..1" in r.output
+
+
+def test_freeze_vision_keeps_the_convolutions(tr):
+    r = vmdnn("train", "-c", "mstnn-slow", "--epochs", "1", "--batch-size", "2", "--out", "a")
+    assert r.exit_code == 0, r.output
+    r = vmdnn("train", "-c", "mstnn-slow", *TINY, "--init", "a/model.pt", "--out", "b", "--freeze-vision")
+    assert r.exit_code == 0, r.output
+    before, after = load_checkpoint(tr / "a" / "model.pt")["model"], load_checkpoint(tr / "b" / "model.pt")["model"]
+    for name in before:
+        same = torch.equal(before[name], after[name])
+        assert same == name.startswith(("vf.", "vs.")), name  # V_F, V_S kept; the rest (PFC's kernel too) learns
+    r = vmdnn("train", "-c", "mstnn-slow", "--epochs", "3", "--batch-size", "2", "--out", "b")
+    assert r.exit_code != 0 and "freeze_vision True, not False" in r.output and "Traceback" not in r.output

@@ -27,7 +27,7 @@ from vmdnn_cli.evaluate import check_checkpoint
 from vmdnn_cli.model_config import get_condition
 from vmdnn_cli.on_policy import collect_on_policy
 from vmdnn_cli.train_config import DaggerConfig
-from vmdnn_cli.train_run import PRETRAIN_RUNS, RUNS, TRAIN_DATA, prepare_training, run_training
+from vmdnn_cli.train_run import PRETRAIN_RUNS, RUNS, TRAIN_DATA, prepare_training, recipe_of, run_training
 from vmdnn_cli.training import write_json_atomic
 
 STATE = "dagger.json"
@@ -77,6 +77,7 @@ def run_dagger(
     path = run_dir / STATE
     state = _load_state(path, condition, cfg, int(ckpt.get("epoch", 0)))
     rounds = state["rounds"]
+    recipe = recipe_of(run_dir)  # the rounds train on with the run's own recipe (jitter, rehearsal, ...)
     for k in range(1, cfg.rounds + 1):
         rec = rounds[k - 1] if len(rounds) >= k else None
         if rec and rec.get("trained"):
@@ -94,7 +95,7 @@ def run_dagger(
         target = state["base_epoch"] + k * cfg.epochs_per_round
         t0 = time.perf_counter()
         job = prepare_training(condition, data=data, out=run_dir, epochs=target, seed=seed,
-                               pretrain_runs=pretrain_runs)  # fmt: skip
+                               pretrain_runs=pretrain_runs, **recipe)  # fmt: skip
         label = f"round {k} train"
         r = run_training(job, on_progress=lambda st, e, n, rec_, label=label: report(label, e, n, ""))
         rec.update(trained=True, epoch=r.train.epoch, train_seconds=round(time.perf_counter() - t0, 1),

@@ -47,6 +47,9 @@ class TrainConfig:
     """Strength (0..1) of the image augmentation `augment.jitter`: each drawn trial's gesture is
     replayed up to 6 steps later and 30 % slower or faster, with its contrast and brightness changed
     (not in the paper, see docs/training.md)."""
+    freeze_vision: bool = False
+    """Keep V_F and V_S at their initial (pretrained) weights; PFC's kernel over V_S still learns
+    (not in the paper, see docs/training.md)."""
     attend_weight: float = 1.0
     """Weight of the neck channels' KL at the attend and observe steps (55-65), where the head must
     turn to the target before the tutor's images give it away; 1 is the paper's eq. 5 (see

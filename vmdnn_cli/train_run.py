@@ -16,6 +16,7 @@ then runs `open_loop_fit` and writes `<out>/fit.json`. Progress goes to a callba
 
 from __future__ import annotations
 
+import json
 import random
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -185,6 +186,7 @@ def prepare_training(
     attend_weight: float | None = None,
     jitter: float | None = None,
     rehearse: str | Path | None = None,
+    freeze_vision: bool | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -204,7 +206,8 @@ def prepare_training(
     overrides = {
         k: v
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
-                     ("attend_weight", attend_weight), ("jitter", jitter))
+                     ("attend_weight", attend_weight), ("jitter", jitter),
+                     ("freeze_vision", freeze_vision))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -289,6 +292,22 @@ def load_alternates(trials: TrialSet, folder: str | Path) -> tuple[tuple[torch.T
     return (alt.images[idx], torch.tensor(base)), note
 
 
+def recipe_of(run_dir: str | Path) -> dict:
+    """The `prepare_training` options a run was trained with (its config.json and fit.json), so that
+    more epochs on it (DAgger rounds) keep its recipe; {} for a run without them."""
+    run_dir = Path(run_dir)
+    options = {}
+    config = run_dir / "config.json"
+    if config.exists():
+        train_cfg = json.loads(config.read_text()).get("train", {})
+        keys = ("batch_size", "lr", "augment", "attend_weight", "jitter", "freeze_vision")
+        options.update({k: train_cfg[k] for k in keys if k in train_cfg})
+    fit = run_dir / FIT
+    if fit.exists() and json.loads(fit.read_text()).get("rehearse"):
+        options["rehearse"] = json.loads(fit.read_text())["rehearse"]
+    return options
+
+
 def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainRunResult:
     """Train (resuming from job.out/model.pt), then measure and write the open-loop fit (fit.json)."""
     epochs = job.cfg.epochs
@@ -312,7 +331,8 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         "skipped": job.trials.skipped,
         "init": job.init,
         "perturbed": None if job.alternates is None else int(job.alternates[1].numel()),
-        "rehearsal": None if job.rehearsal is None else f"{len(job.rehearsal)} grasp trials from {job.rehearsal.folder}",
+        "rehearse": None if job.rehearsal is None else str(job.rehearsal.folder),
+        "rehearsal_trials": 0 if job.rehearsal is None else len(job.rehearsal),
         "seed": job.cfg.seed,
         "units": {"joint_err_deg": "deg", "grasp_err": "level", "foveation_err": "level"},
     }

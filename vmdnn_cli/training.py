@@ -191,6 +191,9 @@ def _median(chunks: list[torch.Tensor]) -> float:
     return torch.cat([c.reshape(-1) for c in chunks]).median().item() if chunks else math.nan
 
 
+FROZEN_PREFIXES = ("vf.", "vs.")  # TrainConfig.freeze_vision: the convolutional layers V_F and V_S
+
+
 def _draw_generator(cfg: TrainConfig, idx: torch.Tensor, epoch: int) -> torch.Generator:
     """The generator of one batch's image jitter, seeded by the run's seed, the epoch and the batch."""
     return torch.Generator().manual_seed(cfg.seed * 15_485_863 + epoch * 32_452_843 + int(idx[0]) + 1)
@@ -262,6 +265,11 @@ def _fit(
         if stored != cfg.optimizer:
             raise VMDNNError(
                 f"{ckpt_path}: written with optimizer '{stored}', not '{cfg.optimizer}'; use another --out"
+            )
+        frozen = bool(ckpt.get("train_config", {}).get("freeze_vision", False))
+        if frozen != cfg.freeze_vision:
+            raise VMDNNError(
+                f"{ckpt_path}: written with freeze_vision {frozen}, not {cfg.freeze_vision}; use another --out"
             )
         model.load_state_dict(ckpt["model"])
         load_extra(ckpt)
@@ -392,10 +400,13 @@ def train(
             "foveation_err": _median([p["foveation"] for p in parts]),
         }
 
+    frozen = FROZEN_PREFIXES if cfg.freeze_vision else ()
+    for name, p in model.named_parameters():  # no gradient below PFC when frozen: backward stops there
+        p.requires_grad_(not name.startswith(frozen))
     return _fit(
         net=model,
         model=model,
-        named_params=list(model.named_parameters()),
+        named_params=[(n, p) for n, p in model.named_parameters() if p.requires_grad],
         n_trials=images.shape[0],
         batch_loss=batch_loss,
         epoch_metrics=epoch_metrics,

@@ -142,6 +142,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        freeze_vision: Annotated[
+            bool | None,
+            typer.Option(
+                "--freeze-vision/--train-vision",
+                help="Keep V_F and V_S at their pretrained weights (default: the recipe's, trained).",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
         for option, value in (("--epochs", epochs), ("--batch-size", batch_size), ("--lr", lr),
                               ("--attend-weight", attend_weight)):
@@ -162,6 +170,7 @@ def register(app: typer.Typer) -> None:
                 attend_weight=attend_weight,
                 jitter=jitter,
                 rehearse=rehearse,
+                freeze_vision=freeze_vision,
             )
             for note in job.notes:
                 say(note)
