@@ -172,6 +172,14 @@ def test_rehearsal_and_jitter(tr):
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain",
     }  # fmt: skip
+    # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
+    assert r.exit_code == 0 and "rehearsal: 2 grasp trials" in r.output and "image jitter 1" in r.output
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "off", "--rehearse", "none", "--jitter", "0")
+    assert r.exit_code == 0 and "rehearsal" not in r.output and "jitter" not in r.output, r.output
+    assert train_run.recipe_of(tr / "off")["rehearse"] == "none"
+    r = vmdnn("train", "-c", "cnn-fast", "--recipe", "paper", "--epochs", "1", "--out", "paper")
+    assert r.exit_code == 0 and "rehearsal" not in r.output and "jitter" not in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--rehearse", "data/tr")
     assert r.exit_code != 0 and "Traceback" not in r.output and r.output.startswith("error: ")
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--jitter", "2")

@@ -125,18 +125,19 @@ def pretrain(
     epochs: int | None = None,
     seed: int = 0,
     on_progress: OnProgress | None = None,
-    jitter: float = 0.0,
+    jitter: float | None = None,
 ) -> PretrainResult:
     """Pretrain `condition`: (a) vision on the gesture clips, then (b) grasping on the grasp trials.
 
     Writes into `<out>/<condition>/`; `epochs` (default VISION_EPOCHS / GRASP_EPOCHS) sets both stages.
-    `jitter` is TrainConfig.jitter of both stages (0: off).
+    `jitter` is TrainConfig.jitter of both stages (None: the default recipe's, 0: off).
     `on_progress(stage, epoch, epochs, record)` gets ("vision" | "grasp", ...) as in `train_run`.
     """
     model_cfg = get_condition(condition)
     out_c = Path(out) / condition
-    vision_cfg = get_train_config("default", epochs=epochs or VISION_EPOCHS, seed=seed, jitter=jitter)
-    grasp_cfg = get_train_config("default", epochs=epochs or GRASP_EPOCHS, seed=seed, jitter=jitter)
+    extra = {} if jitter is None else {"jitter": jitter}
+    vision_cfg = get_train_config("default", epochs=epochs or VISION_EPOCHS, seed=seed, **extra)
+    grasp_cfg = get_train_config("default", epochs=epochs or GRASP_EPOCHS, seed=seed, **extra)
     vision_ckpt, grasp_ckpt = out_c / VISION_CHECKPOINT, out_c / CHECKPOINT
     vision_done = checkpoint_epoch(vision_ckpt, model_cfg)
     grasp_done = checkpoint_epoch(grasp_ckpt, model_cfg)

@@ -43,10 +43,13 @@ class TrainConfig:
     augment: float = 0.5
     """Chance that a drawn trial's images are replaced by one of its perturbed executions, when the
     data has them (`vmdnn collect --perturbed`; not in the paper, see docs/training.md)."""
-    jitter: float = 0.0
+    jitter: float = 1.0
     """Strength (0..1) of the image augmentation `augment.jitter`: each drawn trial's gesture is
     replayed up to 6 steps later and 30 % slower or faster, with its contrast and brightness changed
-    (not in the paper, see docs/training.md)."""
+    (not in the paper, see docs/training.md; 0: off)."""
+    rehearse: bool = True
+    """Train the pretrain split's single-object grasp trials beside the trials, when they are found
+    (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
     freeze_vision: bool = False
     """Keep V_F and V_S at their initial (pretrained) weights; PFC's kernel over V_S still learns
     (not in the paper, see docs/training.md)."""
@@ -103,6 +106,8 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
         batch_size=1,
         checkpoint_every=100,
         augment=0.0,
+        jitter=0.0,
+        rehearse=False,
     ),
 }
 

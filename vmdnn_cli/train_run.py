@@ -43,6 +43,7 @@ from vmdnn_cli.training import (
 )
 
 TRAIN_DATA = Path("data/tr")  # `vmdnn collect --split tr`
+PRETRAIN_SPLIT = "pretrain"  # data/pretrain beside data/tr: the grasp trials rehearsed by default
 RUNS = Path("runs")  # runs/<condition>/
 PRETRAIN_RUNS = RUNS / "pretrain"  # runs/pretrain/<condition>/model.pt: the default --init
 FIT = "fit.json"
@@ -197,7 +198,8 @@ def prepare_training(
 
     `rehearse`: a pretrain folder whose single-object grasp trials join the training set (random
     placements all over the workspace, where TR has 5 pair locations; not in the paper, see
-    docs/training.md); None or "none": TR alone.
+    docs/training.md); None: `<data>/../pretrain` if the recipe rehearses (TrainConfig.rehearse)
+    and it holds grasp trials; "none": TR alone.
 
     `init`: a checkpoint (model.pt, or a vision.pt for the vision pathway only); None picks
     `<pretrain_runs>/<condition>/model.pt` if it exists, else trains from scratch; "none" forces scratch.
@@ -231,6 +233,9 @@ def prepare_training(
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
     notes = [f"data: {trials.describe()}"]
     rehearsal = None
+    if rehearse is None and cfg.rehearse:  # the pretrain split beside the trials, when collected
+        beside = Path(data).with_name(PRETRAIN_SPLIT)
+        rehearse = beside if beside.is_dir() and any(beside.glob("grasp_*.mcap")) else None
     if rehearse is not None and str(rehearse).lower() != "none":
         rehearsal = load_trials(rehearse, kind="grasp")
         if rehearsal.n_steps != trials.n_steps:
@@ -296,15 +301,17 @@ def recipe_of(run_dir: str | Path) -> dict:
     """The `prepare_training` options a run was trained with (its config.json and fit.json), so that
     more epochs on it (DAgger rounds) keep its recipe; {} for a run without them."""
     run_dir = Path(run_dir)
-    options = {}
-    config = run_dir / "config.json"
-    if config.exists():
-        train_cfg = json.loads(config.read_text()).get("train", {})
-        keys = ("batch_size", "lr", "augment", "attend_weight", "jitter", "freeze_vision")
-        options.update({k: train_cfg[k] for k in keys if k in train_cfg})
-    fit = run_dir / FIT
-    if fit.exists() and json.loads(fit.read_text()).get("rehearse"):
-        options["rehearse"] = json.loads(fit.read_text())["rehearse"]
+    config, fit = run_dir / "config.json", run_dir / FIT
+    if not config.exists():
+        return {}
+    train_cfg = json.loads(config.read_text()).get("train", {})
+    keys = ("batch_size", "lr", "augment", "attend_weight")
+    options = {k: train_cfg[k] for k in keys if k in train_cfg}
+    # settings that came later: a run whose files lack them was trained without
+    options["jitter"] = train_cfg.get("jitter", 0.0)
+    options["freeze_vision"] = train_cfg.get("freeze_vision", False)
+    folder = json.loads(fit.read_text()).get("rehearse") if fit.exists() else None
+    options["rehearse"] = folder or "none"
     return options
 
 

@@ -48,8 +48,12 @@ def register(app: typer.Typer) -> None:
         ] = "all",
         seed: Annotated[int, typer.Option(help="Seed of the initial weights and the trial order.")] = 0,
         jitter: Annotated[
-            float, typer.Option(help="Image jitter 0..1 of both stages (see `vmdnn train --jitter`).")
-        ] = 0.0,
+            float | None,
+            typer.Option(
+                help="Image jitter 0..1 of both stages (see `vmdnn train --jitter`; default: the recipe's).",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
         check_positive("--epochs", epochs)
         with user_errors():

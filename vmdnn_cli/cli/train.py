@@ -138,7 +138,8 @@ def register(app: typer.Typer) -> None:
             str | None,
             typer.Option(
                 help="Pretrain folder whose grasp trials are trained beside the trials "
-                "(`vmdnn collect --split pretrain`); default none.",
+                "(`vmdnn collect --split pretrain`); default <data>/../pretrain if it exists "
+                "(the paper recipe: none); 'none': the trials alone.",
                 show_default=False,
             ),
         ] = None,
