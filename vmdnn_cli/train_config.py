@@ -9,8 +9,8 @@ cosine-decayed learning rate (2e-3 -> 2e-4) instead of per-trial SGD at a consta
 objective is the paper's (eq. 5-8): KL summed over steps and groups plus the 0.0005 L2 term on
 kernels and weights, not biases (Adam's coupled weight decay adds exactly that gradient term).
 Measured on a 2-core CPU shared with other jobs (1 torch thread, see `training.set_threads`): an
-epoch of 200 trials x 120 steps (20 updates) takes 1.2-1.3 s, 2.2 s with the 99 rehearsed grasp trials
-and the image jitter of the default (30 updates), so the default 1,000 epochs take about 37 minutes
+epoch of 200 trials x 120 steps (20 updates) takes 1.2-1.3 s, 1.9 s with the 99 rehearsed grasp trials
+and the image jitter of the default (30 updates), so the default 1,000 epochs take about 33 minutes
 (21 without them). The default's jitter and rehearsal are not in the paper (docs/training.md).
 The paper's recipe makes 200 updates an epoch (3.8 s here: about 14 hours for 13,000 epochs).
 """
