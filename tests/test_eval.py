@@ -17,6 +17,7 @@ from vmdnn_cli.model import VMDNN, act
 from vmdnn_cli.model_config import get_condition
 from vmdnn_cli.occlusion import check_times, occlude
 from vmdnn_cli.rollout import RolloutTask, make_batches, rollout, rollout_batch
+from vmdnn_cli.rollout_journal import RolloutJournal
 from vmdnn_cli.scene import VMDNNScene
 from vmdnn_cli.splits import make_split
 from vmdnn_cli.training import save_atomic
@@ -151,6 +152,73 @@ def test_occlude_writes_json_and_png(runs):
     assert data["pc_success"]["mstnn-slow"] == {"tr": {"61": 0.0}, "objxsub": {"61": 0.0}}
     assert [(r["split"], r["t"]) for r in data["per_trial"]] == [("tr", 61), ("objxsub", 61)]
     assert (runs / "occlusion.png").stat().st_size > 0 and len(result["files"]) == 2
+
+
+class Interrupt(Exception):
+    pass
+
+
+def interrupt_after(n: int):
+    """on_progress that stops the run after n rollouts (as Ctrl-C would)."""
+
+    def progress(done, total, r):
+        if done >= n:
+            raise Interrupt
+
+    return progress
+
+
+def verdicts(result: dict) -> list[tuple]:
+    return [(r["split"], r["index"], r["success"], r["reason"], r["target_lift_cm"]) for r in result["per_trial"]]
+
+
+def test_interrupted_eval_resumes_from_its_journal(tmp_path, runs):
+    run = tmp_path / "mstnn-slow"
+    run.mkdir()
+    (run / "model.pt").write_bytes((runs / "mstnn-slow" / "model.pt").read_bytes())
+    fresh = evaluate(run, "mstnn-slow", "tr,objxsub", trials=2, workers=1)
+    assert fresh["resumed"] == 0 and not (run / "eval.journal.jsonl").exists()
+    (run / "eval.json").unlink()
+    with pytest.raises(Interrupt):
+        evaluate(run, "mstnn-slow", "tr,objxsub", trials=2, workers=1, on_progress=interrupt_after(3))
+    assert not (run / "eval.json").exists()
+    assert len(RolloutJournal(run / "eval.journal.jsonl")) == 3  # two TR, the first OBJxSUB
+    with open(run / "eval.journal.jsonl", "a") as f:
+        f.write('{"checkpoint": "torn')  # killed mid-write: ignored
+    seen = []
+    resumed = evaluate(run, "mstnn-slow", "tr,objxsub", trials=2, workers=1,
+                       on_progress=lambda d, t, r: seen.append(r.seconds))  # fmt: skip
+    assert resumed["resumed"] == 3 and seen[:3] == [0.0, 0.0, 0.0] and seen[3] > 0
+    assert verdicts(resumed) == verdicts(fresh)
+    assert not (run / "eval.journal.jsonl").exists()  # the result is written: the journal goes
+
+
+def test_journal_is_keyed_by_the_checkpoint_contents(tmp_path):
+    spec = make_split("tr", 0, 1)[0]
+    ckpt = tmp_path / "model.pt"
+    save_checkpoint(tmp_path, seed=0)
+    journal = RolloutJournal(tmp_path / "j.jsonl")
+    verdict = rollout(ckpt, [spec])[0].verdict
+    journal.add(str(ckpt), 61, spec, verdict)
+    again = RolloutJournal(tmp_path / "j.jsonl")
+    assert again.get(str(ckpt), 61, spec) == verdict and again.resumed == 1
+    assert again.get(str(ckpt), None, spec) is None  # another occlusion time
+    assert again.get(str(ckpt), 61, make_split("tr", 0, 2)[1]) is None  # another configuration
+    save_checkpoint(tmp_path, seed=1)  # retrained in place: the old verdicts do not apply
+    assert RolloutJournal(tmp_path / "j.jsonl").get(str(ckpt), 61, spec) is None
+
+
+def test_interrupted_occlusion_resumes(tmp_path, runs):
+    run = tmp_path / "mstnn-slow"
+    run.mkdir()
+    (run / "model.pt").write_bytes((runs / "mstnn-slow" / "model.pt").read_bytes())
+    with pytest.raises(Interrupt):
+        occlude([61, 86], "mstnn-slow", tmp_path, trials=1, workers=1, run_dir=run,
+                on_progress=interrupt_after(2))  # fmt: skip
+    assert len(RolloutJournal(run / "occlusion.journal.jsonl")) == 2
+    result = occlude([61, 86], "mstnn-slow", tmp_path, trials=1, workers=1, run_dir=run)
+    assert result["resumed"] == 2 and len(result["per_trial"]) == 4
+    assert not (run / "occlusion.journal.jsonl").exists()
 
 
 def test_checks():

@@ -24,6 +24,7 @@ import torch
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.rollout import BATCH_SIZE, RolloutPool, RolloutResult, RolloutTask
+from vmdnn_cli.rollout_journal import RolloutJournal
 from vmdnn_cli.splits import SPLIT_SIZES, make_split
 from vmdnn_cli.training import CHECKPOINT, load_checkpoint, write_json_atomic
 
@@ -31,6 +32,7 @@ EVAL_SPLITS = ("tr", "obj", "sub", "objxsub")
 SPLIT_TITLES = {"tr": "TR", "obj": "OBJ", "sub": "SUB", "objxsub": "OBJ×SUB"}
 CONFUSION_SPLITS = ("tr", "objxsub")  # the columns of the paper's Table 2
 RUNS = Path("runs")
+JOURNAL = "eval.journal.jsonl"  # finished rollouts of an unfinished eval (rollout_journal.py)
 # Paper Table 1: success % on TR / OBJ / SUB / OBJxSUB
 PAPER_SUCCESS = {
     "cnn-fast": {"tr": 47.0, "obj": 41.7, "sub": 44.0, "objxsub": 41.7},
@@ -236,7 +238,8 @@ def evaluate(
     """Roll the run's checkpoint out on each split; write eval.json and eval.md; return the result.
 
     on_start(total) is called once the specs exist (OBJ / OBJxSUB generation takes ~1 s a spec),
-    on_progress(done, total, result) after each rollout.
+    on_progress(done, total, result) after each rollout. An interrupted evaluation resumes: the
+    rollouts it finished are in `<run>/eval.journal.jsonl` and are not run again.
     """
     t_start = time.perf_counter()
     check_condition(condition)
@@ -254,6 +257,7 @@ def evaluate(
     if on_start is not None:
         on_start(total)
     records, wall, files, done = [], {}, [], 0
+    journal = RolloutJournal(run_dir / JOURNAL)
     with RolloutPool(workers, batch_size) as pool:
         for split in splits:  # one split after the other, so each gets its own wall time
             tasks = [RolloutTask(str(ckpt_path), s, None, i < record) for i, s in enumerate(specs[split])]
@@ -263,7 +267,7 @@ def evaluate(
                 if on_progress is not None:
                     on_progress(base + k, total, r)
 
-            results = pool.run(tasks, progress)
+            results = pool.run(tasks, progress, journal)
             wall[split] = time.perf_counter() - t0
             done += len(results)
             records += [trial_record(r) for r in results]
@@ -286,9 +290,11 @@ def evaluate(
     }
     result["aggregated"]["overall"] = aggregate(records, sum(wall.values()))
     result["recorded"] = [str(f) for f in files]
+    result["resumed"] = journal.resumed  # rollouts taken from an interrupted run's journal
     result["wall_seconds"] = round(time.perf_counter() - t_start, 2)
     json_path = write_json_atomic(result, run_dir / "eval.json")
     md_path = run_dir / "eval.md"
     md_path.write_text(eval_markdown(result))
+    journal.discard()
     result["files"] = [str(json_path), str(md_path), *map(str, files)]
     return result

@@ -12,7 +12,8 @@ Writes `occlusion.json` (success % per condition, split and T, per-trial verdict
 `occlusion.png` (success vs T, one line per condition, TR and OBJxSUB panels) into `runs/` for
 `conditions="all"`, or into the run folder for one condition. The no-occlusion point comes from
 the run's `eval.json` when that covers the same configurations, or is rolled out with
-`baseline=True`.
+`baseline=True`. Each finished rollout is journalled (`occlusion.journal.jsonl` beside the
+result), so an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from vmdnn_cli.evaluate import (
 )
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.rollout import BATCH_SIZE, RolloutPool, RolloutTask
+from vmdnn_cli.rollout_journal import RolloutJournal
 from vmdnn_cli.spec import TrialSpec
 from vmdnn_cli.timeline import N_STEPS, OCCLUSION_TIMES
 from vmdnn_cli.training import CHECKPOINT
@@ -49,6 +51,7 @@ COLOURS = {
     "mstnn-slow": "tab:blue",
 }
 NONE = "none"  # the no-occlusion key in the JSON
+JOURNAL = "occlusion.journal.jsonl"  # finished rollouts of an unfinished run (rollout_journal.py)
 
 
 def check_times(times: Iterable[int] | None) -> tuple[int, ...]:
@@ -163,6 +166,7 @@ def occlude(
 
     trials: the first N configurations of TR and OBJxSUB (default 80 and 60). on_start(total,
     skipped) is called once the specs exist; on_progress(done, total, result) after each rollout.
+    An interrupted run resumes: its finished rollouts are in `<out>/occlusion.journal.jsonl`.
     """
     t_start = time.perf_counter()
     times = check_times(times)
@@ -190,8 +194,9 @@ def occlude(
                     meta.append((c, split, t))
     if on_start is not None:
         on_start(len(tasks), skipped)
+    journal = RolloutJournal(out_dir / JOURNAL)
     with RolloutPool(workers, batch_size) as pool:
-        results = pool.run(tasks, on_progress)
+        results = pool.run(tasks, on_progress, journal)
     per_trial = [
         {"condition": c, "split": split, "index": r.spec.index, "t": t if t is not None else NONE,
          "success": bool(r.verdict.success), "confusion": bool(r.verdict.confusion), "reason": r.verdict.reason}
@@ -224,10 +229,12 @@ def occlude(
         "no_occlusion": no_occlusion,
         "aggregated": aggregated,
         "per_trial": per_trial,
+        "resumed": journal.resumed,
     }
     result["wall_seconds"] = round(time.perf_counter() - t_start, 2)
     json_path = write_json_atomic(result, out_dir / "occlusion.json")
     png_path = plot_occlusion(result, out_dir / "occlusion.png")
+    journal.discard()
     result["files"] = [str(json_path), str(png_path)]
     return result
 

@@ -40,6 +40,7 @@ from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.judge import Verdict, judge
 from vmdnn_cli.model import VMDNN
+from vmdnn_cli.rollout_journal import RolloutJournal
 from vmdnn_cli.scene import VMDNNScene
 from vmdnn_cli.scene_config import SceneConfig
 from vmdnn_cli.spec import TrialSpec
@@ -270,15 +271,38 @@ class RolloutPool:
         self,
         tasks: Sequence[RolloutTask],
         on_progress: Callable[[int, int, RolloutResult], None] | None = None,
+        journal: RolloutJournal | None = None,
     ) -> list[RolloutResult]:
-        """All tasks' results in task order; on_progress(done, total, result) as batches finish."""
+        """All tasks' results in task order; on_progress(done, total, result) as batches finish.
+
+        With a journal (rollout_journal.py) a task it holds is not rolled out again (reported
+        first, with seconds 0) and every fresh result is appended to it; recorded and guided
+        tasks are always rolled out.
+        """
         for t in tasks:
             check_occlusion(t.occlude_from)
             if not Path(t.checkpoint).is_file():
                 raise VMDNNError(f"{t.checkpoint}: no checkpoint there")
-        jobs = make_batches(tasks, self.workers, self.batch_size)
         out: list[RolloutResult | None] = [None] * len(tasks)
         done = 0
+        todo = list(range(len(tasks)))
+        if journal is not None:
+            todo = []
+            for i, t in enumerate(tasks):
+                v = (
+                    None
+                    if t.record or t.guide is not None
+                    else journal.get(t.checkpoint, t.occlude_from, t.spec)
+                )
+                if v is None:
+                    todo.append(i)
+                    continue
+                out[i] = RolloutResult(t.spec, v, t.occlude_from, 0.0)
+                done += 1
+                if on_progress is not None:
+                    on_progress(done, len(tasks), out[i])
+        jobs = [([todo[k] for k in idx], batch, width)
+                for idx, batch, width in make_batches([tasks[i] for i in todo], self.workers, self.batch_size)]  # fmt: skip
         stream = (
             self._pool.imap_unordered(_do_batch, jobs) if self._pool is not None else map(_do_batch, jobs)
         )
@@ -286,6 +310,8 @@ class RolloutPool:
             for i, r in zip(idx, results):
                 out[i] = r
                 done += 1
+                if journal is not None and tasks[i].guide is None:
+                    journal.add(tasks[i].checkpoint, r.occlude_from, r.spec, r.verdict)
                 if on_progress is not None:
                     on_progress(done, len(tasks), r)
         return out  # type: ignore[return-value]

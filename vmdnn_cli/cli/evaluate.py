@@ -20,6 +20,7 @@ from vmdnn_cli.cli.train import CONDITION_HELP, say
 from vmdnn_cli.evaluate import (
     CONFUSION_SPLITS,
     EVAL_SPLITS,
+    JOURNAL,
     PAPER_CONFUSION,
     PAPER_SUCCESS,
     RUNS,
@@ -31,10 +32,18 @@ from vmdnn_cli.evaluate import (
     parse_splits,
 )
 from vmdnn_cli.rollout import RolloutResult
+from vmdnn_cli.rollout_journal import RolloutJournal
 
 
 def _fmt(x: float | None) -> str:
     return "–" if x is None else f"{x:.1f}"
+
+
+def say_resuming(path: Path) -> None:
+    """Tell the user that an interrupted run's finished rollouts will be reused."""
+    if path.is_file():
+        say(f"resuming: {len(RolloutJournal(path))} finished rollouts in {path} are not run again "
+            "(delete it to start over)")  # fmt: skip
 
 
 class Bar:
@@ -106,7 +115,9 @@ def register(app: typer.Typer) -> None:
                 fail(f"--workers must be at least 1, got {workers}")
             if record < 0:
                 fail(f"--record must be >= 0, got {record}")
-            check_checkpoint(run if run is not None else RUNS / condition, condition)  # before any output
+            run_dir = run if run is not None else RUNS / condition
+            check_checkpoint(run_dir, condition)  # before any output
+            say_resuming(run_dir / JOURNAL)
             say("preparing the splits' configurations (OBJ / OBJxSUB check reachability, ~1 s each) ...")
             with progress() as bar:
                 cb = Bar(bar, f"eval {condition}")

@@ -16,11 +16,11 @@ import typer
 from rich.table import Table
 
 from vmdnn_cli.cli.common import console, fail, progress, user_errors
-from vmdnn_cli.cli.evaluate import Bar, _fmt
+from vmdnn_cli.cli.evaluate import Bar, _fmt, say_resuming
 from vmdnn_cli.cli.train import say
 from vmdnn_cli.evaluate import SPLIT_TITLES, check_condition, check_trials
 from vmdnn_cli.model_config import CONDITIONS
-from vmdnn_cli.occlusion import NONE, check_times, occlude, resolve_conditions
+from vmdnn_cli.occlusion import JOURNAL, NONE, check_times, occlude, resolve_conditions
 from vmdnn_cli.timeline import N_STEPS, OCCLUSION_TIMES
 
 
@@ -97,7 +97,8 @@ def register(app: typer.Typer) -> None:
             check_trials(trials)
             if workers < 1:
                 fail(f"--workers must be at least 1, got {workers}")
-            resolve_conditions(condition, runs, run)  # missing or foreign checkpoints: before any output
+            _, _, out_dir = resolve_conditions(condition, runs, run)  # missing or foreign: before any output
+            say_resuming(out_dir / JOURNAL)
             say("preparing the configurations (OBJxSUB checks reachability, ~1 s each) ...")
             with progress() as bar:
                 cb = Bar(bar, "occlude")
