@@ -1,0 +1,84 @@
+"""Open-loop fit of a trained run on every split's tutor trials: reading the scene, or closing the loop?
+
+The network runs in sequence mode on the tutor's recorded images of each split (data/<split>, and
+the pretrain split's single-object grasps) and its decoded arm command at the grasp (the grasp
+phase's middle step, as in fit.json) is compared with the tutor's: the median |error| per arm
+joint, the worst joint's median, and the share of trials whose worst joint is within 3.5° (the
+perturbed tutor still succeeds in ~76 % of trials at 3.5–5°, docs/evaluation.md item 8). A held-out
+split whose open-loop error is already far above TR's is misread from the tutor's own views; one
+that matches TR open loop but fails closed loop drifts off its own views.
+Writes `<run>/open_loop_splits.json`.
+
+    python bench/open_loop_splits.py runs/jrd-mstnn-slow [--data data]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vmdnn_cli.channels import CHANNELS
+from vmdnn_cli.dataset import load_trials
+from vmdnn_cli.encoding import decode
+from vmdnn_cli.timeline import PHASES
+from vmdnn_cli.train_run import to_float_images
+from vmdnn_cli.training import load_model
+
+SETS = (("tr", "trial"), ("pretrain", "grasp"), ("obj", "trial"), ("sub", "trial"), ("objxsub", "trial"))
+ARM = CHANNELS[:7]
+SLACK_DEG = 3.5
+
+
+def grasp_errors(model, trials, batch_size: int = 20) -> np.ndarray:
+    """(N, 7) signed arm-joint error (degrees) of the decoded command at the grasp step."""
+    step = sum(PHASES["grasp"]) // 2 - 1
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(trials), batch_size):
+            log_probs = model(to_float_images(trials.images[i : i + batch_size], "cpu"))
+            out.append(decode(log_probs.exp())[:, step, :7] - trials.commands[i : i + batch_size, step, :7])
+    return torch.cat(out).numpy()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--data", type=Path, default=Path("data"))
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    model, _ = load_model(args.run / "model.pt")
+    model.eval()
+    out = {}
+    print(f"{'set':15} {'n':>4} {'worst':>6} {'<3.5°':>6}  " + " ".join(f"{c[2:12]:>10}" for c in ARM))
+    for split, kind in SETS:
+        folder = args.data / split
+        if not folder.is_dir():
+            continue
+        t0 = time.perf_counter()
+        err = grasp_errors(model, load_trials(folder, kind=kind))
+        worst = np.abs(err).max(axis=1)
+        per_joint = np.median(np.abs(err), axis=0)
+        name = f"{split}:{kind}"
+        out[name] = {
+            "n": len(err),
+            "worst_joint_deg_median": round(float(np.median(worst)), 2),
+            "pc_within_slack": round(100 * float((worst < SLACK_DEG).mean()), 1),
+            "per_joint_deg_median": {c: round(float(v), 2) for c, v in zip(ARM, per_joint)},
+            "seconds": round(time.perf_counter() - t0, 1),
+        }
+        print(
+            f"{name:15} {len(err):4d} {np.median(worst):6.2f} {100 * (worst < SLACK_DEG).mean():5.1f}%  "
+            + " ".join(f"{v:10.2f}" for v in per_joint)
+        )
+    path = args.run / "open_loop_splits.json"
+    path.write_text(json.dumps({"slack_deg": SLACK_DEG, "sets": out}, indent=1))
+    print(f"wrote {path} (|error| in degrees of the arm command at the grasp, median over the trials)")
+
+
+if __name__ == "__main__":
+    main()
