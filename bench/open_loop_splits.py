@@ -7,9 +7,13 @@ joint, the worst joint's median, and the share of trials whose worst joint is wi
 perturbed tutor still succeeds in ~76 % of trials at 3.5–5°, docs/evaluation.md item 8). A held-out
 split whose open-loop error is already far above TR's is misread from the tutor's own views; one
 that matches TR open loop but fails closed loop drifts off its own views.
-Writes `<run>/open_loop_splits.json`.
 
-    python bench/open_loop_splits.py runs/jrd-mstnn-slow [--data data]
+With `--blend` each two-object trial's error is split in two: the share `alpha` of the way from
+the target's grasp pose to the other object's (the tutor's plan with the target swapped; ~1 s of
+IK a trial) — an undecided network blends the two reaches — and the residual once that share is
+removed (the pose misread at the right object). Writes `<run>/open_loop_splits.json`.
+
+    python bench/open_loop_splits.py runs/jrd-mstnn-slow [--data data] [--blend]
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import torch
 from vmdnn_cli.channels import CHANNELS
 from vmdnn_cli.dataset import load_trials
 from vmdnn_cli.encoding import decode
+from vmdnn_cli.spec import TrialSpec
 from vmdnn_cli.timeline import PHASES
 from vmdnn_cli.train_run import to_float_images
 from vmdnn_cli.training import load_model
@@ -45,22 +50,51 @@ def grasp_errors(model, trials, batch_size: int = 20) -> np.ndarray:
     return torch.cat(out).numpy()
 
 
+def blend(errors: np.ndarray, trials, tutor) -> dict:
+    """alpha (the share of the way to the other object's grasp pose) and the residual, per trial."""
+    step = sum(PHASES["grasp"]) // 2 - 1
+    alphas, residuals = [], []
+    for err, spec, commands in zip(errors, trials.specs, trials.commands.numpy()):
+        swapped = TrialSpec(spec.split, spec.index, spec.seed, None, None, spec.objects,
+                            notes={"target": 1 - spec.target})  # fmt: skip
+        d = tutor.plan(swapped).commands[step, :7] - commands[step, :7]
+        a = float(err @ d / (d @ d))
+        alphas.append(a)
+        residuals.append(float(np.abs(err - a * d).max()))
+    alphas, residuals = np.array(alphas), np.array(residuals)
+    return {
+        "alpha_quantiles_10_25_50_75_90": [
+            round(float(q), 2) for q in np.quantile(alphas, [0.1, 0.25, 0.5, 0.75, 0.9])
+        ],
+        "pc_went_other": round(100 * float((alphas > 0.5).mean()), 1),
+        "pc_blended": round(100 * float(((alphas > 0.15) & (alphas <= 0.5)).mean()), 1),
+        "residual_worst_joint_deg_median": round(float(np.median(residuals)), 2),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path)
     ap.add_argument("--data", type=Path, default=Path("data"))
+    ap.add_argument("--blend", action="store_true", help="split the error into blend and residual")
     args = ap.parse_args()
     torch.set_num_threads(1)
     model, _ = load_model(args.run / "model.pt")
     model.eval()
     out = {}
     print(f"{'set':15} {'n':>4} {'worst':>6} {'<3.5°':>6}  " + " ".join(f"{c[2:12]:>10}" for c in ARM))
+    tutor = None
+    if args.blend:
+        from vmdnn_cli.tutor import Tutor
+
+        tutor = Tutor()
     for split, kind in SETS:
         folder = args.data / split
         if not folder.is_dir():
             continue
         t0 = time.perf_counter()
-        err = grasp_errors(model, load_trials(folder, kind=kind))
+        trials = load_trials(folder, kind=kind)
+        err = grasp_errors(model, trials)
         worst = np.abs(err).max(axis=1)
         per_joint = np.median(np.abs(err), axis=0)
         name = f"{split}:{kind}"
@@ -75,6 +109,12 @@ def main() -> None:
             f"{name:15} {len(err):4d} {np.median(worst):6.2f} {100 * (worst < SLACK_DEG).mean():5.1f}%  "
             + " ".join(f"{v:10.2f}" for v in per_joint)
         )
+        if tutor is not None and kind == "trial":
+            out[name]["blend"] = b = blend(err, trials, tutor)
+            print(f"{'':15} alpha q10/25/50/75/90 {b['alpha_quantiles_10_25_50_75_90']}: went to the other "
+                  f"{b['pc_went_other']} %, blended {b['pc_blended']} %; residual {b['residual_worst_joint_deg_median']}°")  # fmt: skip
+    if tutor is not None:
+        tutor.close()
     path = args.run / "open_loop_splits.json"
     path.write_text(json.dumps({"slack_deg": SLACK_DEG, "sets": out}, indent=1))
     print(f"wrote {path} (|error| in degrees of the arm command at the grasp, median over the trials)")
