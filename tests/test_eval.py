@@ -15,7 +15,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.evaluate import evaluate, parse_splits
 from vmdnn_cli.model import VMDNN, act
 from vmdnn_cli.model_config import get_condition
-from vmdnn_cli.occlusion import check_times, occlude
+from vmdnn_cli.occlusion import check_times, merge_results, occlude
 from vmdnn_cli.rollout import RolloutTask, make_batches, rollout, rollout_batch
 from vmdnn_cli.rollout_journal import RolloutJournal
 from vmdnn_cli.scene import VMDNNScene
@@ -219,6 +219,29 @@ def test_interrupted_occlusion_resumes(tmp_path, runs):
     result = occlude([61, 86], "mstnn-slow", tmp_path, trials=1, workers=1, run_dir=run)
     assert result["resumed"] == 2 and len(result["per_trial"]) == 4
     assert not (run / "occlusion.journal.jsonl").exists()
+
+
+def test_merge_combines_runs_occluded_apart(tmp_path, runs):
+    a, b = tmp_path / "a", tmp_path / "b"
+    (a).mkdir()
+    (a / "model.pt").write_bytes((runs / "mstnn-slow" / "model.pt").read_bytes())
+    save_checkpoint(b, "cnn-fast")
+    ra = occlude([61], "mstnn-slow", tmp_path, trials=1, workers=1, run_dir=a)
+    rb = occlude([61], "cnn-fast", tmp_path, trials=1, workers=1, run_dir=b)
+    merged = merge_results([a, b / "occlusion.json"], tmp_path / "ab")
+    assert merged["conditions"] == ["cnn-fast", "mstnn-slow"]  # the paper's order, not the arguments'
+    assert merged["pc_success"] == {**ra["pc_success"], **rb["pc_success"]}
+    assert len(merged["per_trial"]) == 4 and (tmp_path / "ab" / "occlusion.png").stat().st_size > 0
+    on_disk = json.loads((tmp_path / "ab" / "occlusion.json").read_text())
+    assert on_disk["merged_from"] == [str(a / "occlusion.json"), str(b / "occlusion.json")]
+    with pytest.raises(VMDNNError, match="also in"):
+        merge_results([a, a], tmp_path / "aa")
+    occlude([86], "cnn-fast", tmp_path, trials=1, workers=1, run_dir=b)
+    with pytest.raises(VMDNNError, match="times"):
+        merge_results([a, b], tmp_path / "ab")
+    one_line_error(["occlude", "--merge", str(a), "--merge", str(tmp_path / "none")], "no occlusion result")
+    (b / "occlusion.json").write_text("{")
+    one_line_error(["occlude", "--merge", str(a), "--merge", str(b)], "not readable JSON")
 
 
 def test_checks():

@@ -245,3 +245,65 @@ def _summary(records: Sequence[dict]) -> dict:
 
 def _summary_of(a: dict) -> dict:
     return {"n": a["n"], "n_success": a["n_success"], "pc_success": a["pc_success"]}
+
+
+# ---------------------------------------------------------------- results of separate runs, merged
+MERGED_KEYS = ("times", "seed", "trials")  # what merged results must share
+
+
+def read_result(path: str | Path) -> tuple[Path, dict]:
+    """(file, result) of an occlusion.json, given the file or the folder holding it."""
+    path = Path(path)
+    f = path / "occlusion.json" if path.is_dir() else path
+    try:
+        result = json.loads(f.read_text())
+    except OSError:
+        raise VMDNNError(f"{f}: no occlusion result there; run `vmdnn occlude` on that run first") from None
+    except ValueError as e:
+        raise VMDNNError(f"{f}: not readable JSON ({e}); run `vmdnn occlude` on that run again") from None
+    if not isinstance(result, dict) or not all(
+        k in result for k in (*MERGED_KEYS, "conditions", "pc_success")
+    ):
+        raise VMDNNError(f"{f}: not an occlusion result of `vmdnn occlude`")
+    return f, result
+
+
+def merge_results(paths: Sequence[str | Path], out_dir: str | Path = RUNS) -> dict:
+    """One occlusion.json and Fig. 3 from conditions occluded in separate runs (nothing rolled out).
+
+    Each path is a run folder or an occlusion.json; all must share times, seed and trials, and
+    name each condition once. Writes `<out_dir>/occlusion.json|png`; returns the merged result.
+    """
+    if not paths:
+        raise VMDNNError("nothing to merge: name the run folders whose occlusion.json to combine")
+    read = [read_result(p) for p in paths]
+    (f0, first) = read[0]
+    seen: dict[str, Path] = {}
+    for f, r in read:
+        for key in MERGED_KEYS:
+            if r[key] != first[key]:
+                raise VMDNNError(
+                    f"{f}: {key} {r[key]} differs from {first[key]} in {f0}; merge runs of the same settings"
+                )
+        for c in r["conditions"]:
+            if c in seen:
+                raise VMDNNError(f"{f}: condition {c} is also in {seen[c]}; merge each condition once")
+            seen[c] = f
+    by_condition = {c: r for _, r in read for c in r["conditions"]}
+    order = [c for c in CONDITIONS if c in by_condition] + [c for c in by_condition if c not in CONDITIONS]
+    merged = {key: first[key] for key in MERGED_KEYS}
+    merged["conditions"] = order
+    for key in ("checkpoints", "pc_success", "no_occlusion", "aggregated"):
+        merged[key] = {
+            c: by_condition[c].get(key, {}).get(c) for c in order if c in by_condition[c].get(key, {})
+        }
+    merged["skipped"] = {}
+    merged["per_trial"] = [t for _, r in read for t in r.get("per_trial", [])]
+    merged["merged_from"] = [str(f) for f, _ in read]
+    merged["wall_seconds"] = round(sum(r.get("wall_seconds", 0.0) for _, r in read), 2)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    json_path = write_json_atomic(merged, out_dir / "occlusion.json")
+    png_path = plot_occlusion(merged, out_dir / "occlusion.png")
+    merged["files"] = [str(json_path), str(png_path)]
+    return merged

@@ -2,6 +2,7 @@
 
     vmdnn occlude                                      # the paper's T = 51 55 61 66 86, every trained condition
     vmdnn occlude --t 51 --t 86 --condition mstnn-slow --trials 10
+    vmdnn occlude --merge runs/a --merge runs/b --runs runs/ab    # one Fig. 3 from separate runs
 
 Parses options, calls `occlusion.occlude`, shows a progress bar and prints success % per
 condition, split and T; occlusion.json and occlusion.png go into runs/ (all) or the run folder.
@@ -20,7 +21,7 @@ from vmdnn_cli.cli.evaluate import Bar, _fmt, say_resuming
 from vmdnn_cli.cli.train import say
 from vmdnn_cli.evaluate import SPLIT_TITLES, check_condition, check_trials
 from vmdnn_cli.model_config import CONDITIONS
-from vmdnn_cli.occlusion import JOURNAL, NONE, check_times, occlude, resolve_conditions
+from vmdnn_cli.occlusion import JOURNAL, NONE, check_times, merge_results, occlude, resolve_conditions
 from vmdnn_cli.timeline import N_STEPS, OCCLUSION_TIMES
 
 
@@ -73,9 +74,12 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
-        runs: Annotated[Path, typer.Option(help="Folder of the runs (runs/<condition>/model.pt).")] = Path(
-            "runs"
-        ),
+        runs: Annotated[
+            Path,
+            typer.Option(
+                help="Folder of the runs (runs/<condition>/model.pt); 'all' and --merge write here."
+            ),
+        ] = Path("runs"),
         trials: Annotated[
             int | None,
             typer.Option(
@@ -89,7 +93,21 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option(help="Also roll out without occlusion when the run's eval.json lacks those trials."),
         ] = False,
+        merge: Annotated[
+            list[Path] | None,
+            typer.Option(
+                help="Run folder (or occlusion.json) occluded on its own; repeat to combine their results "
+                "into <runs>/occlusion.json and one figure, rolling nothing out.",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
+        if merge:
+            with user_errors():
+                result = merge_results(merge, runs)
+            console.print(result_table(result))
+            say("wrote " + ", ".join(result["files"]))
+            return
         with user_errors():
             times = check_times(t)
             if condition != "all":
