@@ -301,8 +301,10 @@ class RolloutPool:
                 done += 1
                 if on_progress is not None:
                     on_progress(done, len(tasks), out[i])
-        jobs = [([todo[k] for k in idx], batch, width)
-                for idx, batch, width in make_batches([tasks[i] for i in todo], self.workers, self.batch_size)]  # fmt: skip
+        jobs = [  # batch indices point into `todo`: map them back to the task order
+            ([todo[k] for k in idx], batch, width)
+            for idx, batch, width in make_batches([tasks[i] for i in todo], self.workers, self.batch_size)
+        ]
         stream = (
             self._pool.imap_unordered(_do_batch, jobs) if self._pool is not None else map(_do_batch, jobs)
         )
