@@ -9,9 +9,10 @@ split whose open-loop error is already far above TR's is misread from the tutor'
 that matches TR open loop but fails closed loop drifts off its own views.
 
 With `--blend` each two-object trial's error is split in two: the share `alpha` of the way from
-the target's grasp pose to the other object's (the tutor's plan with the target swapped; ~1 s of
-IK a trial) — an undecided network blends the two reaches — and the residual once that share is
-removed (the pose misread at the right object). Writes `<run>/open_loop_splits.json`.
+the target's grasp pose to the other object's (the tutor's plan with the target swapped: IK for
+every two-object trial, 137 s in all on runs/jr-cnn-slow) — an undecided network blends the two
+reaches — and the residual once that share is removed (the pose misread at the right object).
+Writes `<run>/open_loop_splits.json`.
 
     python bench/open_loop_splits.py runs/jrd-mstnn-slow [--data data] [--blend]
 """
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vmdnn_cli.channels import CHANNELS
+from vmdnn_cli.channels import ARM_JOINTS
 from vmdnn_cli.dataset import load_trials
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.spec import TrialSpec
@@ -35,29 +36,30 @@ from vmdnn_cli.train_run import to_float_images
 from vmdnn_cli.training import load_model
 
 SETS = (("tr", "trial"), ("pretrain", "grasp"), ("obj", "trial"), ("sub", "trial"), ("objxsub", "trial"))
-ARM = CHANNELS[:7]
+ARM = ARM_JOINTS
+N_ARM = len(ARM)
+GRASP_STEP = sum(PHASES["grasp"]) // 2 - 1  # 0-based: the grasp phase's middle step, as in fit.json
 SLACK_DEG = 3.5
 
 
 def grasp_errors(model, trials, batch_size: int = 20) -> np.ndarray:
     """(N, 7) signed arm-joint error (degrees) of the decoded command at the grasp step."""
-    step = sum(PHASES["grasp"]) // 2 - 1
     out = []
     with torch.no_grad():
         for i in range(0, len(trials), batch_size):
             log_probs = model(to_float_images(trials.images[i : i + batch_size], "cpu"))
-            out.append(decode(log_probs.exp())[:, step, :7] - trials.commands[i : i + batch_size, step, :7])
+            command = decode(log_probs.exp())[:, GRASP_STEP, :N_ARM]
+            out.append(command - trials.commands[i : i + batch_size, GRASP_STEP, :N_ARM])
     return torch.cat(out).numpy()
 
 
 def blend(errors: np.ndarray, trials, tutor) -> dict:
     """alpha (the share of the way to the other object's grasp pose) and the residual, per trial."""
-    step = sum(PHASES["grasp"]) // 2 - 1
     alphas, residuals = [], []
     for err, spec, commands in zip(errors, trials.specs, trials.commands.numpy()):
         swapped = TrialSpec(spec.split, spec.index, spec.seed, None, None, spec.objects,
                             notes={"target": 1 - spec.target})  # fmt: skip
-        d = tutor.plan(swapped).commands[step, :7] - commands[step, :7]
+        d = tutor.plan(swapped).commands[GRASP_STEP, :N_ARM] - commands[GRASP_STEP, :N_ARM]
         a = float(err @ d / (d @ d))
         alphas.append(a)
         residuals.append(float(np.abs(err - a * d).max()))

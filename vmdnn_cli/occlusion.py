@@ -278,7 +278,8 @@ def merge_results(paths: Sequence[str | Path], out_dir: str | Path = RUNS) -> di
         raise VMDNNError("nothing to merge: name the run folders whose occlusion.json to combine")
     read = [read_result(p) for p in paths]
     (f0, first) = read[0]
-    seen: dict[str, Path] = {}
+    by_condition: dict[str, dict] = {}
+    owner: dict[str, Path] = {}
     for f, r in read:
         for key in MERGED_KEYS:
             if r[key] != first[key]:
@@ -286,10 +287,9 @@ def merge_results(paths: Sequence[str | Path], out_dir: str | Path = RUNS) -> di
                     f"{f}: {key} {r[key]} differs from {first[key]} in {f0}; merge runs of the same settings"
                 )
         for c in r["conditions"]:
-            if c in seen:
-                raise VMDNNError(f"{f}: condition {c} is also in {seen[c]}; merge each condition once")
-            seen[c] = f
-    by_condition = {c: r for _, r in read for c in r["conditions"]}
+            if c in by_condition:
+                raise VMDNNError(f"{f}: condition {c} is also in {owner[c]}; merge each condition once")
+            by_condition[c], owner[c] = r, f
     order = [c for c in CONDITIONS if c in by_condition] + [c for c in by_condition if c not in CONDITIONS]
     merged = {key: first[key] for key in MERGED_KEYS}
     merged["conditions"] = order
