@@ -186,6 +186,16 @@ def test_rehearsal_and_jitter(tr):
     assert r.exit_code != 0 and "jitter must be in 0..1" in r.output
 
 
+def test_cued_rehearsal(tr):
+    """A folder of cued grasps (the cued split) is rehearsed as such, beside TR's trials."""
+    write_folder(tr / "data" / "cued", "cued", n=3)
+    write_folder(tr / "data" / "cued", "grasp", n=1)  # another kind in the folder is not rehearsed
+    assert train_run.rehearsal_kind(tr / "data" / "cued") == "cued"
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--rehearse", "data/cued")
+    assert r.exit_code == 0 and "rehearsal: 3 cued grasps" in r.output, r.output
+    assert json.loads((tr / "runs" / "cnn-fast" / "fit.json").read_text())["rehearsal_trials"] == 3
+
+
 def test_freeze_vision_keeps_the_convolutions(tr):
     r = vmdnn("train", "-c", "mstnn-slow", "--epochs", "1", "--batch-size", "2", "--out", "a")
     assert r.exit_code == 0, r.output

@@ -77,3 +77,27 @@ def test_bad_input_is_one_line(tmp_path, trained):
     (tmp_path / "run" / "dagger.json").write_text("{not json")
     result = runner.invoke(app, ["dagger", "-c", "cnn-fast", "--run", str(tmp_path / "run")])
     assert result.exit_code == 2 and "not readable JSON" in result.output
+
+
+def test_grasp_rollouts_join_the_rehearsal(tmp_path):
+    """--grasps: the rehearsed grasps are rolled out too and become alternates of the rehearsal set."""
+    data = tmp_path / "data"
+    collect(CollectConfig(split="tr", trials=1, out=data, workers=1))
+    collect(CollectConfig(split="pretrain", trials=2, out=data, workers=1))  # 2 grasps + 2 clips
+    job = prepare_training("cnn-fast", data=data / "tr", out=tmp_path / "run", epochs=1,
+                           pretrain_runs=tmp_path / "none")  # fmt: skip
+    assert job.rehearsal is not None and len(job.rehearsal) == 2
+    run_training(job)
+    cfg = DaggerConfig(rounds=1, epochs_per_round=1, grasps=True)
+    state = run_dagger("cnn-fast", cfg, run_dir=tmp_path / "run", data=data / "tr", workers=1,
+                       pretrain_runs=tmp_path / "none")  # fmt: skip
+    r = state["rounds"][0]
+    assert r["rollouts"] == 1 and r["grasp_rollouts"] == 2 and 0 <= r["grasp_rollout_success"] <= 1
+    names = sorted(p.name for p in (tmp_path / "run" / "onpolicy").glob("*.mcap"))
+    assert names == ["grasp_0000_o1.mcap", "grasp_0001_o1.mcap", "trial_0000_o1.mcap"]
+    assert r["alternates"] == 3
+    # the grasp executions stand in for the rehearsal rows (after the one trial), the trial's for row 0
+    again = prepare_training("cnn-fast", data=data / "tr", out=tmp_path / "run", epochs=3,
+                             pretrain_runs=tmp_path / "none")  # fmt: skip
+    assert sorted(again.alternates[1].tolist()) == [0, 1, 2]
+    assert any("2 executions of 2 grasps" in n for n in again.notes)

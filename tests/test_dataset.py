@@ -16,7 +16,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.spec import GESTURES, ObjectSpec, TrialSpec
 from vmdnn_cli.trial_log import Trial, write_trial
 
-STEPS = {"trial": 120, "grasp": 120, "gesture": 50}
+STEPS = {"trial": 120, "grasp": 120, "gesture": 50, "cued": 120}
 
 
 def make_trial(kind: str = "trial", index: int = 0, success: bool = True, steps: int | None = None) -> Trial:
@@ -29,6 +29,7 @@ def make_trial(kind: str = "trial", index: int = 0, success: bool = True, steps:
         "trial": TrialSpec("tr", index, 0, gesture, "s1", (tall, long), location=0),
         "grasp": TrialSpec("pretrain", index, 0, None, None, (tall,)),
         "gesture": TrialSpec("pretrain", index, 0, gesture, "s2", ()),
+        "cued": TrialSpec("cued", index, 0, "tall", "s3", (tall,)),
     }[kind]
     t = np.linspace(0, 1, T)[:, None]
     commands = LOW + (HIGH - LOW) * (0.5 + 0.3 * np.sin(2 * np.pi * t + rng.uniform(0, 6, 11)))

@@ -70,6 +70,22 @@ def test_pretrain_has_grasps_and_gesture_clips():
     assert all(len(s.objects) == 1 and s.gesture is None for s in specs if s.kind == "grasp")
 
 
+def test_cued_grasps_are_meant_by_their_gesture():
+    specs = make_split("cued", n=12)
+    assert [s.name for s in specs][:2] == ["cued_0000", "cued_0001"] and all(s.kind == "cued" for s in specs)
+    assert [s.objects[0].kind for s in specs[:4]] == ["tall", "long", "tall", "long"]
+    (y0, y1) = SceneConfig().workspace_y
+    for s in specs:
+        o = s.objects[0]
+        assert s.target == 0 and s.subject in TRAINING_SUBJECTS
+        if s.gesture in ("left", "right"):  # by side only when the object is clearly on that side
+            assert (o.y > (y0 + y1) / 2 + 0.03) if s.gesture == "left" else (o.y < (y0 + y1) / 2 - 0.03)
+        else:
+            assert s.gesture == o.kind
+    assert {s.gesture for s in specs} > {"tall", "long"}
+    assert make_split("cued", n=5) == specs[:5]  # deterministic, a shorter n is a prefix
+
+
 def test_random_placements_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path, monkeypatch):
     monkeypatch.setenv("VMDNN_CACHE", str(tmp_path))
     first = make_split("objxsub", n=1)

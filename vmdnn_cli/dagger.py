@@ -3,7 +3,8 @@
 A network trained on the tutor's images meets other images in closed loop, once its own commands
 move the head and the arm (the compounding error of behaviour cloning). A round of DAgger (Ross,
 Gordon & Bagnell 2011) rolls the current network out on every TR configuration
-(`on_policy.collect_on_policy`: `<run>/onpolicy/trial_NNNN_o<K>.mcap`), keeps its images with the
+(`on_policy.collect_on_policy`: `<run>/onpolicy/trial_NNNN_o<K>.mcap`; with `DaggerConfig.grasps`
+also on the rehearsed grasps: `grasp_NNNN_o<K>.mcap`), keeps its images with the
 tutor's plan as the teaching signal, and trains the same run for more epochs on the trials plus all
 executions collected so far (`train_run.prepare_training` picks up `<run>/onpolicy/`).
 
@@ -27,7 +28,15 @@ from vmdnn_cli.evaluate import check_checkpoint
 from vmdnn_cli.model_config import get_condition
 from vmdnn_cli.on_policy import collect_on_policy
 from vmdnn_cli.train_config import DaggerConfig
-from vmdnn_cli.train_run import PRETRAIN_RUNS, RUNS, TRAIN_DATA, prepare_training, recipe_of, run_training
+from vmdnn_cli.train_run import (
+    PRETRAIN_RUNS,
+    RUNS,
+    TRAIN_DATA,
+    prepare_training,
+    recipe_of,
+    rehearsal_kind,
+    run_training,
+)
 from vmdnn_cli.training import write_json_atomic
 
 STATE = "dagger.json"
@@ -90,6 +99,15 @@ def run_dagger(
             )  # fmt: skip
             rec = {"round": k, "beta": cfg.beta(k), "rollouts": s["written"],
                    "rollout_success": s["network_success"], "rollout_seconds": s["wall_seconds"]}  # fmt: skip
+            if cfg.grasps and str(recipe.get("rehearse", "none")).lower() != "none":
+                label = f"round {k} grasp rollouts"
+                g = collect_on_policy(
+                    run_dir, recipe["rehearse"], beta=cfg.beta(k), iteration=k, trials=trials,
+                    workers=workers, kind=rehearsal_kind(recipe["rehearse"]),
+                    on_progress=lambda d, n, r, label=label: report(label, d, n, ""),
+                )  # fmt: skip
+                rec.update(grasp_rollouts=g["written"], grasp_rollout_success=g["network_success"],
+                           grasp_rollout_seconds=g["wall_seconds"])  # fmt: skip
             rounds.append(rec)
             write_json_atomic(state, path)
         target = state["base_epoch"] + k * cfg.epochs_per_round

@@ -36,7 +36,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.spec import GESTURES, TrialSpec
 from vmdnn_cli.trial_log import read_spec, read_trial
 
-KINDS = ("trial", "grasp", "gesture")  # TrialSpec.kind
+KINDS = ("trial", "grasp", "gesture", "cued")  # TrialSpec.kind
 CACHE_DIR = ".cache"
 CACHE_VERSION = 1  # bump when the layout of a cache entry changes
 
@@ -46,7 +46,7 @@ class TrialSet:
     """The trials of one kind in one folder, in file-name order."""
 
     folder: Path
-    kind: str  # trial | grasp | gesture
+    kind: str  # trial | grasp | gesture | cued
     images: torch.Tensor  # (N, T, 48, 64) uint8: what V_I got
     commands: torch.Tensor  # (N, T, 11) float32: the teaching signal, channels.CHANNELS order
     state: torch.Tensor  # (N, T, 11) float32: measured joints, grasp, foveation
@@ -70,7 +70,7 @@ class TrialSet:
 
     def describe(self) -> str:
         """One line: '200 trials of 120 steps from data/tr (3 skipped: tutor failed)'."""
-        what = {"trial": "trials", "grasp": "grasp trials", "gesture": "gesture clips"}[self.kind]
+        what = {"trial": "trials", "grasp": "grasp trials", "gesture": "gesture clips", "cued": "cued grasps"}[self.kind]
         text = f"{len(self)} {what} of {self.n_steps} steps from {self.folder}"
         if self.skipped:
             text += f" ({len(self.skipped)} skipped: tutor failed)"

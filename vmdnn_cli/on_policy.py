@@ -39,8 +39,13 @@ def collect_on_policy(
     trials: int | None = None,
     workers: int = 2,
     on_progress: Callable[[int, int, RolloutResult], None] | None = None,
+    kind: str = "trial",
 ) -> dict:
-    """Roll the run's checkpoint out on every trial of `data` (guided by its plan), write the trials."""
+    """Roll the run's checkpoint out on every trial of `data` (guided by its plan), write the trials.
+
+    `kind` "grasp" rolls out a pretrain folder's single-object grasps (the rehearsed ones, for DAgger
+    over the whole training set); their files are `grasp_NNNN_o<K>.mcap` beside the trials'.
+    """
     if not 0 <= beta < 1:
         raise VMDNNError(f"--beta must be in [0, 1), got {beta}")
     if iteration < 1:
@@ -49,7 +54,7 @@ def collect_on_policy(
     run_dir = Path(run_dir)
     condition = load_checkpoint(run_dir / CHECKPOINT).get("condition")  # one-line error if missing
     ckpt, _ = check_checkpoint(run_dir, condition)
-    ts = load_trials(data)
+    ts = load_trials(data, kind=kind)
     n = len(ts) if trials is None else min(trials, len(ts))
     data = Path(data)
     out = Path(out) if out is not None else run_dir / ONPOLICY

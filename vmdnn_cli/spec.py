@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 
 GESTURES = ("left", "right", "tall", "long")
 OBJECT_KINDS = ("tall", "long")
-SPLITS = ("tr", "obj", "sub", "objxsub", "pretrain")
+SPLITS = ("tr", "obj", "sub", "objxsub", "pretrain", "cued")  # cued: rehearsal grasps, not in the paper
 
 
 @dataclass(frozen=True)
@@ -74,10 +74,13 @@ class TrialSpec:
     @property
     def kind(self) -> str:
         """What the trial is: "trial" (gesture + two objects), "grasp" (pretrain, one object, no
-        gesture) or "gesture" (pretrain, a gesture clip watched from home, no objects)."""
+        gesture), "gesture" (pretrain, a gesture clip watched from home, no objects) or "cued" (one
+        object and a gesture that means it: the rehearsal grasps of the cued split)."""
         if not self.objects:
             return "gesture"
-        return "grasp" if self.gesture is None else "trial"
+        if self.gesture is None:
+            return "grasp"
+        return "cued" if len(self.objects) == 1 else "trial"
 
     @property
     def name(self) -> str:

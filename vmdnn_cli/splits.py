@@ -7,6 +7,11 @@
 | sub | the 200 TR configurations | the novel subject |
 | objxsub | 60 other random configurations | the novel subject |
 | pretrain | single-object grasps without gesture, then gesture clips watched from home | training subjects |
+| cued | 200 single-object grasps at random places, each cued by a gesture that means the object | training subjects |
+
+The cued split is not in the paper: rehearsal grasps that look like TR trials while the gesture
+plays (the screen lit, a subject gesturing), where the pretrain grasps face a dark screen
+(docs/training.md).
 
 The same seed gives the same specs. Random placements are kept only when both objects are
 reachable with a feasible tutor plan and do not overlap.
@@ -42,6 +47,8 @@ PAIR_LOCATIONS = (
 )
 SPLIT_SIZES = {"tr": 200, "obj": 60, "sub": 200, "objxsub": 60}
 PRETRAIN_GRASPS = 100  # single-object grasp trials of the pretrain split
+CUED_GRASPS = 200  # single-object grasps cued by a gesture (the cued split)
+SIDE_MARGIN = 0.03  # a cued object this far from the workspace's middle (y) may be cued by its side
 PRETRAIN_TAKES = 4  # takes per (gesture, training subject) among the pretrain gesture clips
 MIN_GAP = 0.012  # free space between the two objects' footprints (m)
 MIN_SEPARATION = 0.08  # left and right object centres at least this far apart in y (m)
@@ -185,6 +192,27 @@ def pretrain_specs(seed: int, n_grasps: int = PRETRAIN_GRASPS, takes: int = PRET
     return grasps + clips
 
 
+def cued_specs(seed: int, n: int = CUED_GRASPS) -> list[TrialSpec]:
+    """n single-object grasps at random places, each with a training subject's gesture that means
+    the object by the target rule: its type, or its side when it lies clearly left or right of the
+    workspace's middle (half of those). Kinds alternate; a shorter n is a prefix."""
+    rng = np.random.default_rng([seed, _STREAM["cued"], 2])
+    people = _subjects(rng, max(n, CUED_GRASPS), TRAINING_SUBJECTS)
+    sampler = _Sampler(seed, "cued")
+    try:
+        (y0, y1) = sampler.cfg.workspace_y
+        mid = (y0 + y1) / 2
+        specs = []
+        for i in range(n):
+            o = sampler.one(OBJECT_KINDS[i % 2], (y0, y1))
+            side = "left" if o.y > mid else "right"  # larger y is further to the robot's left
+            by_side = abs(o.y - mid) > SIDE_MARGIN and rng.random() < 0.5
+            specs.append(TrialSpec("cued", i, seed, side if by_side else o.kind, people[i], (o,)))
+        return specs
+    finally:
+        sampler.close()
+
+
 def _source_key() -> str:
     """A hash of the code that decides reachability, so cached placements follow code changes."""
     here = Path(__file__).parent
@@ -222,6 +250,8 @@ def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpe
         specs = tr_specs(seed)
     elif split == "sub":
         specs = tr_specs(seed, "sub", NOVEL_SUBJECTS)
+    elif split == "cued":
+        return _cached(split, seed, n, lambda: cued_specs(seed, n or CUED_GRASPS))
     elif split in ("obj", "objxsub"):
         pool = TRAINING_SUBJECTS if split == "obj" else NOVEL_SUBJECTS
         return _cached(split, seed, n, lambda: random_specs(seed, split, n or SPLIT_SIZES[split], pool))

@@ -132,6 +132,10 @@ class DaggerConfig:
     """Rounds 2..: the same mixture. 0 (the network alone, Ross et al.'s beta_i = 1[i = 1]) was
     measured too and did not help (docs/evaluation.md); with 0 a round's rollout success is the
     closed-loop TR success of the previous round's network."""
+    grasps: bool = False
+    """Also roll out the rehearsed single-object grasps (the run's `--rehearse` folder) each round,
+    so that the network is taught the tutor's plan from its own views at their random placements
+    too, not only at TR's 5 pair locations (an experiment, docs/evaluation.md)."""
 
     def __post_init__(self) -> None:
         if self.rounds < 0 or self.epochs_per_round < 1:

@@ -237,7 +237,7 @@ def prepare_training(
         beside = Path(data).with_name(PRETRAIN_SPLIT)
         rehearse = beside if beside.is_dir() and any(beside.glob("grasp_*.mcap")) else None
     if rehearse is not None and str(rehearse).lower() != "none":
-        rehearsal = load_trials(rehearse, kind="grasp")
+        rehearsal = load_trials(rehearse, kind=rehearsal_kind(rehearse))
         if rehearsal.n_steps != trials.n_steps:
             raise VMDNNError(
                 f"--rehearse: {rehearsal.folder} has trials of {rehearsal.n_steps} steps, {trials.folder} of "
@@ -254,6 +254,12 @@ def prepare_training(
     elif isinstance(perturbed, (str, Path)):
         perturbed = [] if str(perturbed).lower() == "none" else [Path(f) for f in str(perturbed).split(",")]
     parts = [load_alternates(trials, folder) for folder in perturbed]
+    if rehearsal is not None:  # on-policy executions of the rehearsed grasps (DAgger's grasp rollouts)
+        parts += [
+            load_alternates(rehearsal, folder, kind=rehearsal.kind, offset=len(trials))
+            for folder in perturbed
+            if any(Path(folder).glob(f"{rehearsal.kind}_*.mcap"))
+        ]
     if parts:
         images = torch.cat([p[0][0] for p in parts])
         alternates = (images, torch.cat([p[0][1] for p in parts]))
@@ -269,14 +275,23 @@ def prepare_training(
     return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal)
 
 
-def load_alternates(trials: TrialSet, folder: str | Path) -> tuple[tuple[torch.Tensor, torch.Tensor], str]:
+def rehearsal_kind(folder: str | Path) -> str:
+    """The trials a rehearsal folder holds: "cued" (the cued split) if it has any, else "grasp"."""
+    return "cued" if any(Path(folder).glob("cued_*.mcap")) else "grasp"
+
+
+def load_alternates(
+    trials: TrialSet, folder: str | Path, kind: str = "trial", offset: int = 0
+) -> tuple[tuple[torch.Tensor, torch.Tensor], str]:
     """The perturbed executions in `folder` of the trials in `trials`: ((images, base index), a note).
 
     Matched by split, seed and index; each must carry the same teaching commands as its trial
     (else the folder was collected from another plan: VMDNNError). Executions the judge failed are
     kept (their teaching signal is still the tutor's plan); those of trials not in `trials` are dropped.
+    `kind` "grasp" matches a folder's grasp executions to rehearsed grasps; `offset` is added to the
+    base indices (the rehearsal set comes after the trials in training).
     """
-    alt = load_trials(folder, kind="trial", require_success=False)
+    alt = load_trials(folder, kind=kind, require_success=False)
     where = {(s.split, s.seed, s.index): i for i, s in enumerate(trials.specs)}
     keep, base = [], []
     for m, spec in enumerate(alt.specs):
@@ -293,8 +308,9 @@ def load_alternates(trials: TrialSet, folder: str | Path) -> tuple[tuple[torch.T
     if not keep:
         raise VMDNNError(f"{alt.folder}: none of its trials matches one in {trials.folder}")
     idx = torch.tensor(keep)
-    note = f"alternates: {len(keep)} executions of {len(set(base))} trials from {alt.folder}"
-    return (alt.images[idx], torch.tensor(base)), note
+    what = "trials" if kind == "trial" else f"{kind}s"
+    note = f"alternates: {len(keep)} executions of {len(set(base))} {what} from {alt.folder}"
+    return (alt.images[idx], torch.tensor(base) + offset), note
 
 
 def recipe_of(run_dir: str | Path) -> dict:

@@ -2,6 +2,7 @@
 
     vmdnn dagger --condition mstnn-slow               # 3 rounds on runs/mstnn-slow (after `vmdnn train`)
     vmdnn dagger -c mstnn-slow --rounds 5             # two more rounds on a run that had 3
+    vmdnn dagger -c mstnn-slow --grasps               # the rehearsed grasps rolled out too
 
 Parses options and calls `dagger.run_dagger`; finished rounds are skipped, so the same command
 resumes an interrupted run. Prints one row per round and writes `<run>/dagger.json`.
@@ -47,6 +48,11 @@ def register(app: typer.Typer) -> None:
             int | None,
             typer.Option(help="Only the first N TR configurations (quick checks).", show_default=False),
         ] = None,
+        grasps: Annotated[
+            bool,
+            typer.Option("--grasps/--no-grasps",
+                         help="Also roll out the run's rehearsed single-object grasps each round."),
+        ] = D.grasps,
         seed: Annotated[int, typer.Option(help="Seed of the trial order in training.")] = 0,
         workers: Annotated[int, typer.Option(help="Worker processes for the rollouts.")] = 2,
     ) -> None:
@@ -54,7 +60,7 @@ def register(app: typer.Typer) -> None:
 
         with user_errors():
             cfg = DaggerConfig(rounds=rounds, epochs_per_round=epochs_per_round, beta_first=beta_first,
-                               beta_later=beta)  # fmt: skip
+                               beta_later=beta, grasps=grasps)  # fmt: skip
             bar = progress()
             bars = StageBars(bar)
             with bar:
@@ -63,13 +69,14 @@ def register(app: typer.Typer) -> None:
                     on_progress=lambda stage, d, n, info: bars(d, n, stage, info),
                 )  # fmt: skip
         table = Table(title=f"DAgger rounds of {condition} (from epoch {state['base_epoch']})")
-        for col in ("round", "beta", "rollout success %", "epoch", "grasp pose err °", "seconds"):
+        for col in ("round", "beta", "rollout success %", "grasps %", "epoch", "grasp pose err °", "seconds"):
             table.add_column(col, justify="right")
         for r in state["rounds"]:
             ok = r.get("rollout_success")
+            g = r.get("grasp_rollout_success")
             table.add_row(str(r["round"]), f"{r['beta']:g}", "-" if ok is None else f"{100 * ok:.1f}",
-                          str(r.get("epoch", "-")), f"{r.get('fit', {}).get('grasp_pose_err_deg', float('nan')):.1f}",
-                          f"{r.get('rollout_seconds', 0) + r.get('train_seconds', 0):.0f}")  # fmt: skip
+                          "-" if g is None else f"{100 * g:.1f}", str(r.get("epoch", "-")), f"{r.get('fit', {}).get('grasp_pose_err_deg', float('nan')):.1f}",
+                          f"{r.get('rollout_seconds', 0) + r.get('grasp_rollout_seconds', 0) + r.get('train_seconds', 0):.0f}")  # fmt: skip
         console.print(table)
         console.print("rollout success of a round with beta 0 is the closed-loop TR success of the round before; "
                       "`vmdnn eval` measures the last one")  # fmt: skip
