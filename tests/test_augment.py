@@ -1,11 +1,12 @@
-"""Image jitter (augment.py): the gesture phase re-timed, the rest of the trial untouched in time."""
+"""Image augmentation (augment.py): the gesture phase re-timed, the rest of the trial untouched in
+time; another performance of the gesture pasted over the screen."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from vmdnn_cli.augment import GESTURE_STEPS, MAX_DELAY, jitter, time_indices
+from vmdnn_cli.augment import GESTURE_STEPS, MAX_DELAY, ScreenDonors, jitter, screen_mask, time_indices
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.train_config import TrainConfig
 from vmdnn_cli.training import to_float_images
@@ -41,3 +42,35 @@ def test_jitter_is_seeded_and_keeps_the_frames_of_the_other_phases():
 def test_jitter_strength_is_checked():
     with pytest.raises(VMDNNError, match="jitter must be in 0..1"):
         TrainConfig(jitter=1.5)
+
+
+def rest_view() -> torch.Tensor:
+    """A home view: a screen (rows 0-19, brighter at the centre) above a bare table of grey 150."""
+    frame = torch.full((48, 64), 150, dtype=torch.uint8)
+    frame[:20] = 200
+    frame[:22, 30:34] = 90  # the wall dips lower in a few columns
+    return frame
+
+
+def test_screen_mask_is_everything_above_the_table():
+    m = screen_mask(rest_view())
+    assert m[:20].all() and not m[22:].any()
+    assert m[20:22, 30:34].all() and not m[20:22, :30].any()
+
+
+def test_paste_swaps_the_screen_for_a_clip_of_the_same_gesture():
+    clips = torch.stack([rest_view().expand(GESTURE_STEPS, -1, -1).clone() for _ in range(3)])
+    clips[1, :, :20] = 10  # gesture 1's only clip: a dark screen
+    clips[2, :, :20] = 250  # gesture 2's
+    donors = ScreenDonors(clips, torch.tensor([0, 1, 2]), row_gestures=torch.tensor([1, 2, -1]))
+    x = torch.full((3, 120, 48, 64), 77, dtype=torch.uint8)
+    x[:, :, 40:] = 33  # a box on the table, below the screen
+    out = donors.paste(x, torch.tensor([0, 1, 2]), 1.0, torch.Generator().manual_seed(0))
+    assert (out[0, :GESTURE_STEPS, :20] == 10).all() and (out[1, :GESTURE_STEPS, :20] == 250).all()
+    assert torch.equal(out[2], x[2])  # a row without a gesture is kept
+    assert torch.equal(out[:, GESTURE_STEPS:], x[:, GESTURE_STEPS:])  # after the gesture phase: kept
+    assert torch.equal(out[:, :, 40:], x[:, :, 40:])  # the table and the box: kept
+    assert (x == 77)[:, :, :40].all()  # the input is not changed in place
+    assert donors.paste(x, torch.tensor([0, 1, 2]), 0.0, torch.Generator().manual_seed(0)) is x
+    with pytest.raises(VMDNNError, match="swap must be in 0..1"):
+        TrainConfig(swap=-0.1)

@@ -170,7 +170,7 @@ def test_rehearsal_and_jitter(tr):
     # more epochs on the run (DAgger rounds) keep its recipe
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
-        "freeze_vision": False, "rehearse": "data/pretrain",
+        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0,
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -194,6 +194,17 @@ def test_cued_rehearsal(tr):
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--rehearse", "data/cued")
     assert r.exit_code == 0 and "rehearsal: 3 cued grasps" in r.output, r.output
     assert json.loads((tr / "runs" / "cnn-fast" / "fit.json").read_text())["rehearsal_trials"] == 3
+
+
+def test_screen_swap(tr):
+    """--swap pastes the pretrain clips' and the trials' own gesture phases; the recipe keeps it."""
+    write_folder(tr / "data" / "pretrain", "gesture", n=4)
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--swap", "0.5", "--rehearse", "none")
+    assert r.exit_code == 0, r.output
+    assert "screen swap: the gesture phases of 4 trials' and 4 clips from data/pretrain" in r.output
+    assert train_run.recipe_of(tr / "runs" / "cnn-fast")["swap"] == 0.5
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "1.5")
+    assert r.exit_code != 0 and "swap must be in 0..1" in r.output
 
 
 def test_freeze_vision_keeps_the_convolutions(tr):

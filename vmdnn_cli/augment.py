@@ -10,6 +10,10 @@ gesture phase the way people vary, without changing what the trial teaches:
   before the first show the first (the rest pose), frames past the phase's end are dropped;
 - light: a per-trial contrast and brightness change of the whole sequence.
 
+`ScreenDonors` (TrainConfig.swap) pastes another performance of the same gesture, by another
+subject or take, over a drawn trial's screen during the gesture phase: a network that fits 198
+trials can otherwise key its arm plan to which clip played with which layout (docs/training.md).
+
 Every draw is seeded by the caller's generator, so an epoch is reproducible.
 
     >>> x = torch.zeros(2, 120, 48, 64, dtype=torch.uint8)
@@ -61,3 +65,52 @@ def jitter(images: torch.Tensor, strength: float, g: torch.Generator) -> torch.T
     offset = (128.0 * (1.0 - contrast) + brightness) / 127.5 - 1.0
     x.mul_((contrast / 127.5).view(B, 1, 1, 1)).add_(offset.view(B, 1, 1, 1))
     return x.clamp_(-1.0, 1.0).unsqueeze(2)
+
+
+# ---- another subject on the screen ----------------------------------------------------------------
+
+TABLE_TOLERANCE = 3  # grey levels: a pixel still showing the bare table
+
+
+def screen_mask(rest_frame: torch.Tensor) -> torch.Tensor:
+    """(H, W) bool: the pixels above the table's far edge in the home view (the screen and the wall).
+
+    `rest_frame` is a frame of the home view with nothing on the table (a pretrain gesture clip's
+    first frame): in each column, the table is the run of rows from the bottom that keep the bottom
+    row's grey; everything above it is masked. The boxes stand below that edge, so they are kept.
+    """
+    f = rest_frame.int()
+    bare = (f - f[-1]).abs() <= TABLE_TOLERANCE  # (H, W): the table's grey, per column
+    below = torch.flip(torch.cumprod(torch.flip(bare, [0]).int(), 0), [0]).bool()  # table rows to the bottom
+    return ~below
+
+
+class ScreenDonors:
+    """Gesture-phase screens to paste over drawn trials' (`TrainConfig.swap`): another take, another
+    subject, the same gesture, so that nothing in the screen's look but the gesture tells a trial.
+
+    `clips` uint8 (M, 50, H, W) with `clip_gestures` (M,) gesture ids; `row_gestures` (N,) the
+    gesture id of every training row (-1: no gesture on the screen, e.g. a pretrain grasp: kept).
+    """
+
+    def __init__(self, clips: torch.Tensor, clip_gestures: torch.Tensor, row_gestures: torch.Tensor):
+        self.clips, self.mask = clips, screen_mask(clips[0, 0])
+        self.row_gestures = row_gestures
+        self.by_gesture = {int(g): torch.nonzero(clip_gestures == g).flatten() for g in clip_gestures.unique()}
+
+    def paste(self, images: torch.Tensor, rows: torch.Tensor, chance: float, g: torch.Generator) -> torch.Tensor:
+        """uint8 (B, T, H, W) of training rows `rows` -> a copy where, with `chance` each, the screen
+        of steps 1..50 is another clip's of the row's gesture (drawn with `g`)."""
+        draws = torch.rand(len(rows), generator=g)
+        choice = torch.randint(0, 1 << 30, (len(rows),), generator=g)
+        out = None
+        for b, row in enumerate(rows.tolist()):
+            pool = self.by_gesture.get(int(self.row_gestures[row]))
+            if pool is None or draws[b] >= chance:
+                continue
+            if out is None:
+                out = images.clone()
+            clip = self.clips[pool[int(choice[b]) % len(pool)]]
+            n = min(clip.shape[0], images.shape[1])
+            out[b, :n, self.mask] = clip[:n, self.mask]
+        return images if out is None else out

@@ -196,18 +196,20 @@ def cued_specs(seed: int, n: int = CUED_GRASPS) -> list[TrialSpec]:
     """n single-object grasps at random places, each with a training subject's gesture that means
     the object by the target rule: its type, or its side when it lies clearly left or right of the
     workspace's middle (half of those). Kinds alternate; a shorter n is a prefix."""
-    rng = np.random.default_rng([seed, _STREAM["cued"], 2])
-    people = _subjects(rng, max(n, CUED_GRASPS), TRAINING_SUBJECTS)
     sampler = _Sampler(seed, "cued")
     try:
         (y0, y1) = sampler.cfg.workspace_y
         mid = (y0 + y1) / 2
         specs = []
         for i in range(n):
+            if i % CUED_GRASPS == 0:  # labels in blocks of CUED_GRASPS, each from its own stream
+                block = i // CUED_GRASPS
+                rng = np.random.default_rng([seed, _STREAM["cued"], 2] + ([block] if block else []))
+                people = _subjects(rng, CUED_GRASPS, TRAINING_SUBJECTS)
             o = sampler.one(OBJECT_KINDS[i % 2], (y0, y1))
             side = "left" if o.y > mid else "right"  # larger y is further to the robot's left
             by_side = abs(o.y - mid) > SIDE_MARGIN and rng.random() < 0.5
-            specs.append(TrialSpec("cued", i, seed, side if by_side else o.kind, people[i], (o,)))
+            specs.append(TrialSpec("cued", i, seed, side if by_side else o.kind, people[i % CUED_GRASPS], (o,)))
         return specs
     finally:
         sampler.close()

@@ -48,6 +48,10 @@ class TrainConfig:
     """Strength (0..1) of the image augmentation `augment.jitter`: each drawn trial's gesture is
     replayed up to 6 steps later and 30 % slower or faster, with its contrast and brightness changed
     (not in the paper, see docs/training.md; 0: off)."""
+    swap: float = 0.0
+    """Chance that a drawn trial's screen during the gesture phase shows another performance of its
+    gesture (a pretrain clip or another TR trial's, any training subject; `augment.ScreenDonors`;
+    not in the paper, see docs/training.md; 0: off)."""
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
@@ -82,6 +86,8 @@ class TrainConfig:
         for name in ("augment", "jitter"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
+        if not 0 <= self.swap <= 1:
+            raise VMDNNError(f"train config: swap must be in 0..1, got {self.swap}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
 

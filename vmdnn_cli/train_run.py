@@ -26,11 +26,13 @@ import numpy as np
 import torch
 
 from vmdnn_cli.channels import CHANNELS, FOVEATION, GRASP, N_JOINTS
+from vmdnn_cli.augment import ScreenDonors
 from vmdnn_cli.dataset import TrialSet, load_trials
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, load_vision
 from vmdnn_cli.model_config import ModelConfig, get_condition
+from vmdnn_cli.spec import GESTURES
 from vmdnn_cli.timeline import PHASES
 from vmdnn_cli.train_config import TrainConfig, get_train_config
 from vmdnn_cli.training import (
@@ -161,6 +163,7 @@ class TrainJob:
     notes: list[str] = field(default_factory=list)  # lines worth printing before training
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None  # perturbed images, base index
     rehearsal: TrialSet | None = None  # grasp trials trained beside `trials` (--rehearse)
+    screens: ScreenDonors | None = None  # other performances of each row's gesture (--swap)
 
 
 @dataclass
@@ -188,6 +191,7 @@ def prepare_training(
     jitter: float | None = None,
     rehearse: str | Path | None = None,
     freeze_vision: bool | None = None,
+    swap: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -209,7 +213,7 @@ def prepare_training(
         k: v
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
-                     ("freeze_vision", freeze_vision))
+                     ("freeze_vision", freeze_vision), ("swap", swap))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -246,6 +250,10 @@ def prepare_training(
         notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials")
     if cfg.jitter > 0:
         notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
+    screens = None
+    if cfg.swap > 0:
+        screens, note = screen_donors(trials, rehearsal, Path(data).with_name(PRETRAIN_SPLIT))
+        notes.append(note + f", pasted over a drawn trial's screen with chance {cfg.swap:g}")
     alternates = None
     if perturbed is None:  # the robustness data beside the trials and the run's own on-policy trials
         base = Path(data)
@@ -272,7 +280,27 @@ def prepare_training(
         init_desc = str(init_path) if init_path else "scratch"
     if start >= cfg.epochs:
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
-    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal)
+    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens)
+
+
+def screen_donors(trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Path) -> tuple[ScreenDonors, str]:
+    """The gesture phases to paste (--swap): the pretrain gesture clips in `clips_folder` (when
+    collected) and the trials' own; every row's gesture id (-1 for the rehearsed pretrain grasps)."""
+    steps = PHASES["gesture"][1]
+    parts, gestures, what = [trials.images[:, :steps]], [_gesture_ids(trials)], [f"{len(trials)} trials'"]
+    if clips_folder.is_dir() and any(clips_folder.glob("gesture_*.mcap")):
+        clips = load_trials(clips_folder, kind="gesture")
+        if clips.n_steps >= steps:
+            parts.append(clips.images[:, :steps])
+            gestures.append(_gesture_ids(clips))
+            what.append(f"{len(clips)} clips from {clips.folder}")
+    rows = [_gesture_ids(trials)] + ([_gesture_ids(rehearsal)] if rehearsal is not None else [])
+    donors = ScreenDonors(torch.cat(parts), torch.cat(gestures), torch.cat(rows))
+    return donors, "screen swap: the gesture phases of " + " and ".join(what)
+
+
+def _gesture_ids(ts: TrialSet) -> torch.Tensor:
+    return torch.tensor([GESTURES.index(s.gesture) if s.gesture in GESTURES else -1 for s in ts.specs])
 
 
 def rehearsal_kind(folder: str | Path) -> str:
@@ -326,6 +354,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     # settings that came later: a run whose files lack them was trained without
     options["jitter"] = train_cfg.get("jitter", 0.0)
     options["freeze_vision"] = train_cfg.get("freeze_vision", False)
+    options["swap"] = train_cfg.get("swap", 0.0)
     folder = json.loads(fit.read_text()).get("rehearse") if fit.exists() else None
     options["rehearse"] = folder or "none"
     return options
@@ -345,7 +374,8 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
     if job.rehearsal is not None:  # appended after the trials: the alternates' base indices still hold
         images = torch.cat([images, job.rehearsal.images])
         targets = torch.cat([targets, job.rehearsal.targets])
-    result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates)
+    result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates,
+                   screens=job.screens)  # fmt: skip
     fit = open_loop_fit(job.model, job.trials)
     info = {
         "condition": job.condition,

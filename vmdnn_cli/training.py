@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vmdnn_cli.augment import jitter
+from vmdnn_cli.augment import ScreenDonors, jitter
 from vmdnn_cli.channels import ARM_JOINTS, FOVEATION, GRASP, N_CHANNELS, N_JOINTS
 from vmdnn_cli.encoding import N_REFS, decode, encode
 from vmdnn_cli.errors import VMDNNError
@@ -363,12 +363,14 @@ def train(
     resume: bool = True,
     on_epoch: Callable[[dict], None] | None = None,
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None,
+    screens: ScreenDonors | None = None,
 ) -> TrainResult:
     """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10).
 
     `alternates` = (images (M, T, 48, 64), base (M,)): other image sequences of trial base[m] with
     the same teaching signal (perturbed executions, perturb.py). Each time a trial is drawn, one of
     its alternates replaces its images with probability cfg.augment; an epoch costs the same.
+    `screens`: other performances of each row's gesture, pasted with chance cfg.swap (augment.py).
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
     targets = _prepare_targets(targets, images)
@@ -385,7 +387,11 @@ def train(
     weight = None if weight is None else weight.to(device)
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
-        x = jitter(pick(idx, epoch), cfg.jitter, _draw_generator(cfg, idx, epoch)).to(device)  # (B, T, 1, H, W)
+        g = _draw_generator(cfg, idx, epoch)
+        raw = pick(idx, epoch)  # (B, T, H, W) uint8
+        if screens is not None and cfg.swap > 0:
+            raw = screens.paste(raw, idx, cfg.swap, g)
+        x = jitter(raw, cfg.jitter, g).to(device)  # (B, T, 1, H, W)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         log_probs = model(x)  # (B, T, 11, 10)
         with torch.no_grad():  # open-loop errors of the decoded outputs

@@ -134,6 +134,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        swap: Annotated[
+            float | None,
+            typer.Option(
+                help="Chance 0..1 that a drawn trial's screen shows another subject's or take's "
+                "performance of its gesture during the gesture phase (default: the recipe's).",
+                show_default=False,
+            ),
+        ] = None,
         rehearse: Annotated[
             str | None,
             typer.Option(
@@ -170,6 +178,7 @@ def register(app: typer.Typer) -> None:
                 augment=augment,
                 attend_weight=attend_weight,
                 jitter=jitter,
+                swap=swap,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
             )
