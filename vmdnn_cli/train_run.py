@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vmdnn_cli.channels import CHANNELS, FOVEATION, GRASP, N_JOINTS
 from vmdnn_cli.augment import ScreenDonors
+from vmdnn_cli.channels import CHANNELS, FOVEATION, GRASP, N_JOINTS
 from vmdnn_cli.dataset import TrialSet, load_trials
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
