@@ -4,6 +4,9 @@ The network runs in sequence mode on the tutor's recorded images and its decoded
 the grasp step is compared with the tutor's (as in bench/open_loop_splits.py), on:
 
 - `tr`, `rehearsed`: what the run was trained on (TR, and the rehearsal folder of its fit.json);
+- `tr, screen swapped`: the TR trials with their gesture phase's screen replaced by another
+  performance of the same gesture (`augment.ScreenDonors`, as `vmdnn train --swap` does): a
+  network that keyed its arm plan to which clip played with which layout loses precision here;
 - `heldout grasps`: single-object grasps at other random places (the pretrain split of another
   seed: `vmdnn collect --split pretrain --trials 60 --seed 11 --out data/heldout`), screen dark;
 - `heldout grasps, screen lit`: the same trials with the gesture phase's screen (steps 1-50, the
@@ -35,7 +38,7 @@ from open_loop_splits import SLACK_DEG, grasp_errors
 
 from vmdnn_cli.dataset import load_trials
 from vmdnn_cli.timeline import PHASES
-from vmdnn_cli.train_run import rehearsal_kind
+from vmdnn_cli.train_run import rehearsal_kind, screen_donors
 from vmdnn_cli.training import load_model
 
 GESTURE_END = PHASES["gesture"][1]  # steps 1-50: the head still, the screen in view
@@ -77,7 +80,7 @@ def main() -> None:
     model.eval()
     fit = json.loads((args.run / "fit.json").read_text()) if (args.run / "fit.json").exists() else {}
     rehearsed = fit.get("rehearse")
-    sets = [("tr", args.data / "tr", "trial")]
+    sets = [("tr", args.data / "tr", "trial"), ("tr, screen swapped", args.data / "tr", "swap")]
     if rehearsed:
         sets.append(("rehearsed", Path(rehearsed), rehearsal_kind(rehearsed)))
     sets += [
@@ -92,7 +95,12 @@ def main() -> None:
         if not folder.is_dir():
             print(f"{name}: {folder} not found, skipped")
             continue
-        if kind == "lit":
+        if kind == "swap":
+            tr = load_trials(folder, kind="trial")
+            donors, _ = screen_donors(tr, None, args.data / "pretrain")
+            rows = torch.arange(len(tr))
+            trials = _Set(donors.paste(tr.images, rows, 1.0, torch.Generator().manual_seed(0)), tr.commands)
+        elif kind == "lit":
             if not (args.heldout / "obj").is_dir():
                 print(f"{name}: {args.heldout / 'obj'} (the lit screens) not found, skipped")
                 continue

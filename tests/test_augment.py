@@ -62,7 +62,7 @@ def test_paste_swaps_the_screen_for_a_clip_of_the_same_gesture():
     clips = torch.stack([rest_view().expand(GESTURE_STEPS, -1, -1).clone() for _ in range(3)])
     clips[1, :, :20] = 10  # gesture 1's only clip: a dark screen
     clips[2, :, :20] = 250  # gesture 2's
-    donors = ScreenDonors(clips, torch.tensor([0, 1, 2]), row_gestures=torch.tensor([1, 2, -1]))
+    donors = ScreenDonors(clips, torch.tensor([0, 1, 2]), row_gestures=torch.tensor([1, 2, -1]), rest_frame=rest_view())
     x = torch.full((3, 120, 48, 64), 77, dtype=torch.uint8)
     x[:, :, 40:] = 33  # a box on the table, below the screen
     out = donors.paste(x, torch.tensor([0, 1, 2]), 1.0, torch.Generator().manual_seed(0))

@@ -205,6 +205,11 @@ def test_screen_swap(tr):
     assert train_run.recipe_of(tr / "runs" / "cnn-fast")["swap"] == 0.5
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "1.5")
     assert r.exit_code != 0 and "swap must be in 0..1" in r.output
+    (tr / "data" / "pretrain" / "gesture_0000.mcap").unlink()  # without clips: refused, one line
+    for p in (tr / "data" / "pretrain").glob("gesture_*.mcap"):
+        p.unlink()
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "0.5")
+    assert r.exit_code != 0 and "--swap needs the pretrain split's gesture clips" in r.output, r.output
 
 
 def test_freeze_vision_keeps_the_convolutions(tr):

@@ -90,11 +90,14 @@ class ScreenDonors:
     subject, the same gesture, so that nothing in the screen's look but the gesture tells a trial.
 
     `clips` uint8 (M, 50, H, W) with `clip_gestures` (M,) gesture ids; `row_gestures` (N,) the
-    gesture id of every training row (-1: no gesture on the screen, e.g. a pretrain grasp: kept).
+    gesture id of every training row (-1: no gesture on the screen, e.g. a pretrain grasp: kept);
+    `rest_frame` a home view with nothing on the table, for `screen_mask`.
     """
 
-    def __init__(self, clips: torch.Tensor, clip_gestures: torch.Tensor, row_gestures: torch.Tensor):
-        self.clips, self.mask = clips, screen_mask(clips[0, 0])
+    def __init__(
+        self, clips: torch.Tensor, clip_gestures: torch.Tensor, row_gestures: torch.Tensor, rest_frame: torch.Tensor
+    ):
+        self.clips, self.mask = clips, screen_mask(rest_frame)  # the mask from a view of the bare table
         self.row_gestures = row_gestures
         self.by_gesture = {int(g): torch.nonzero(clip_gestures == g).flatten() for g in clip_gestures.unique()}
 

@@ -284,19 +284,25 @@ def prepare_training(
 
 
 def screen_donors(trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Path) -> tuple[ScreenDonors, str]:
-    """The gesture phases to paste (--swap): the pretrain gesture clips in `clips_folder` (when
-    collected) and the trials' own; every row's gesture id (-1 for the rehearsed pretrain grasps)."""
+    """The gesture phases to paste (--swap): the pretrain gesture clips in `clips_folder` and the
+    trials' own; every row's gesture id (-1 for the rehearsed pretrain grasps). The clips are
+    required: their first frame (the bare table) tells where the screen ends (augment.screen_mask)."""
     steps = PHASES["gesture"][1]
-    parts, gestures, what = [trials.images[:, :steps]], [_gesture_ids(trials)], [f"{len(trials)} trials'"]
-    if clips_folder.is_dir() and any(clips_folder.glob("gesture_*.mcap")):
-        clips = load_trials(clips_folder, kind="gesture")
-        if clips.n_steps >= steps:
-            parts.append(clips.images[:, :steps])
-            gestures.append(_gesture_ids(clips))
-            what.append(f"{len(clips)} clips from {clips.folder}")
-    rows = [_gesture_ids(trials)] + ([_gesture_ids(rehearsal)] if rehearsal is not None else [])
-    donors = ScreenDonors(torch.cat(parts), torch.cat(gestures), torch.cat(rows))
-    return donors, "screen swap: the gesture phases of " + " and ".join(what)
+    if not (clips_folder.is_dir() and any(clips_folder.glob("gesture_*.mcap"))):
+        raise VMDNNError(
+            f"--swap needs the pretrain split's gesture clips in {clips_folder}; collect them with "
+            "`vmdnn collect --split pretrain`"
+        )
+    clips = load_trials(clips_folder, kind="gesture")
+    if clips.n_steps < steps:
+        raise VMDNNError(f"--swap: the clips in {clips.folder} have {clips.n_steps} steps, fewer than {steps}")
+    donors = ScreenDonors(
+        torch.cat([trials.images[:, :steps], clips.images[:, :steps]]),
+        torch.cat([_gesture_ids(trials), _gesture_ids(clips)]),
+        torch.cat([_gesture_ids(trials)] + ([_gesture_ids(rehearsal)] if rehearsal is not None else [])),
+        rest_frame=clips.images[0, 0],
+    )
+    return donors, f"screen swap: the gesture phases of {len(trials)} trials' and {len(clips)} clips from {clips.folder}"
 
 
 def _gesture_ids(ts: TrialSet) -> torch.Tensor:
