@@ -205,9 +205,18 @@ def test_screen_swap(tr):
     assert train_run.recipe_of(tr / "runs" / "cnn-fast")["swap"] == 0.5
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "1.5")
     assert r.exit_code != 0 and "swap must be in 0..1" in r.output
-    (tr / "data" / "pretrain" / "gesture_0000.mcap").unlink()  # without clips: refused, one line
+    # on by default (0.5) when the clips are there, off in the paper recipe
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "default", "--rehearse", "none")
+    assert r.exit_code == 0 and "with chance 0.5" in r.output, r.output
+    assert train_run.recipe_of(tr / "default")["swap"] == 0.5
+    r = vmdnn("train", "-c", "cnn-fast", "--recipe", "paper", "--epochs", "1", "--out", "paper")
+    assert r.exit_code == 0 and "screen swap" not in r.output, r.output
     for p in (tr / "data" / "pretrain").glob("gesture_*.mcap"):
         p.unlink()
+    # without clips: the default is off with a note, an explicit --swap refused in one line
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "noclips", "--rehearse", "none")
+    assert r.exit_code == 0 and "screen swap off: no pretrain gesture clips" in r.output, r.output
+    assert train_run.recipe_of(tr / "noclips")["swap"] == 0.0
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "0.5")
     assert r.exit_code != 0 and "--swap needs the pretrain split's gesture clips" in r.output, r.output
 

@@ -48,10 +48,10 @@ class TrainConfig:
     """Strength (0..1) of the image augmentation `augment.jitter`: each drawn trial's gesture is
     replayed up to 6 steps later and 30 % slower or faster, with its contrast and brightness changed
     (not in the paper, see docs/training.md; 0: off)."""
-    swap: float = 0.0
+    swap: float = 0.5
     """Chance that a drawn trial's screen during the gesture phase shows another performance of its
-    gesture (a pretrain clip or another TR trial's, any training subject; `augment.ScreenDonors`;
-    not in the paper, see docs/training.md; 0: off)."""
+    gesture (a pretrain clip or another TR trial's, any training subject; `augment.ScreenDonors`),
+    when the pretrain gesture clips are found (not in the paper, see docs/training.md; 0: off)."""
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
@@ -114,6 +114,7 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
         checkpoint_every=100,
         augment=0.0,
         jitter=0.0,
+        swap=0.0,
         rehearse=False,
     ),
 }

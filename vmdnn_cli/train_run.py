@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import random
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -251,8 +251,12 @@ def prepare_training(
     if cfg.jitter > 0:
         notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
     screens = None
+    clips_folder = Path(data).with_name(PRETRAIN_SPLIT)
+    if cfg.swap > 0 and swap is None and not any(clips_folder.glob("gesture_*.mcap")):
+        notes.append(f"screen swap off: no pretrain gesture clips in {clips_folder} (`vmdnn collect --split pretrain`)")
+        cfg = replace(cfg, swap=0.0)  # the recipe's default needs the clips; an explicit --swap does
     if cfg.swap > 0:
-        screens, note = screen_donors(trials, rehearsal, Path(data).with_name(PRETRAIN_SPLIT))
+        screens, note = screen_donors(trials, rehearsal, clips_folder)
         notes.append(note + f", pasted over a drawn trial's screen with chance {cfg.swap:g}")
     alternates = None
     if perturbed is None:  # the robustness data beside the trials and the run's own on-policy trials
