@@ -146,7 +146,8 @@ def register(app: typer.Typer) -> None:
             str | None,
             typer.Option(
                 help="Pretrain folder whose grasp trials are trained beside the trials "
-                "(`vmdnn collect --split pretrain`); default <data>/../pretrain if it exists "
+                "(`vmdnn collect --split pretrain`; a cued folder's cued grasps, `--split cued`, "
+                "likewise); default <data>/../pretrain if it exists "
                 "(the paper recipe: none); 'none': the trials alone.",
                 show_default=False,
             ),
