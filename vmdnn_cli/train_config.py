@@ -83,11 +83,9 @@ class TrainConfig:
             raise VMDNNError(f"train config: lr must be > 0, got {self.lr}")
         if not self.attend_weight > 0:
             raise VMDNNError(f"train config: attend_weight must be > 0, got {self.attend_weight}")
-        for name in ("augment", "jitter"):
+        for name in ("augment", "jitter", "swap"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
-        if not 0 <= self.swap <= 1:
-            raise VMDNNError(f"train config: swap must be in 0..1, got {self.swap}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
 
