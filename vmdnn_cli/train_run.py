@@ -239,7 +239,7 @@ def prepare_training(
     rehearsal = None
     if rehearse is None and cfg.rehearse:  # the pretrain split beside the trials, when collected
         beside = Path(data).with_name(PRETRAIN_SPLIT)
-        rehearse = beside if beside.is_dir() and any(beside.glob("grasp_*.mcap")) else None
+        rehearse = beside if _holds(beside, "grasp") else None
     if rehearse is not None and str(rehearse).lower() != "none":
         rehearsal = load_trials(rehearse, kind=rehearsal_kind(rehearse))
         if rehearsal.n_steps != trials.n_steps:
@@ -252,7 +252,7 @@ def prepare_training(
         notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
     screens = None
     clips_folder = Path(data).with_name(PRETRAIN_SPLIT)
-    if cfg.swap > 0 and swap is None and not any(clips_folder.glob("gesture_*.mcap")):
+    if cfg.swap > 0 and swap is None and not _holds(clips_folder, "gesture"):
         notes.append(f"screen swap off: no pretrain gesture clips in {clips_folder} (`vmdnn collect --split pretrain`)")
         cfg = replace(cfg, swap=0.0)  # the recipe's default needs the clips; an explicit --swap does
     if cfg.swap > 0:
@@ -270,7 +270,7 @@ def prepare_training(
         parts += [
             load_alternates(rehearsal, folder, kind=rehearsal.kind, offset=len(trials))
             for folder in perturbed
-            if any(Path(folder).glob(f"{rehearsal.kind}_*.mcap"))
+            if _holds(folder, rehearsal.kind)
         ]
     if parts:
         images = torch.cat([p[0][0] for p in parts])
@@ -292,7 +292,7 @@ def screen_donors(trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Pa
     trials' own; every row's gesture id (-1 for the rehearsed pretrain grasps). The clips are
     required: their first frame (the bare table) tells where the screen ends (augment.screen_mask)."""
     steps = PHASES["gesture"][1]
-    if not (clips_folder.is_dir() and any(clips_folder.glob("gesture_*.mcap"))):
+    if not _holds(clips_folder, "gesture"):
         raise VMDNNError(
             f"--swap needs the pretrain split's gesture clips in {clips_folder}; collect them with "
             "`vmdnn collect --split pretrain`"
@@ -300,10 +300,11 @@ def screen_donors(trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Pa
     clips = load_trials(clips_folder, kind="gesture")
     if clips.n_steps < steps:
         raise VMDNNError(f"--swap: the clips in {clips.folder} have {clips.n_steps} steps, fewer than {steps}")
+    trial_gestures = _gesture_ids(trials)
     donors = ScreenDonors(
         torch.cat([trials.images[:, :steps], clips.images[:, :steps]]),
-        torch.cat([_gesture_ids(trials), _gesture_ids(clips)]),
-        torch.cat([_gesture_ids(trials)] + ([_gesture_ids(rehearsal)] if rehearsal is not None else [])),
+        torch.cat([trial_gestures, _gesture_ids(clips)]),
+        torch.cat([trial_gestures] + ([_gesture_ids(rehearsal)] if rehearsal is not None else [])),
         rest_frame=clips.images[0, 0],
     )
     return donors, f"screen swap: the gesture phases of {len(trials)} trials' and {len(clips)} clips from {clips.folder}"
@@ -313,9 +314,14 @@ def _gesture_ids(ts: TrialSet) -> torch.Tensor:
     return torch.tensor([GESTURES.index(s.gesture) if s.gesture in GESTURES else -1 for s in ts.specs])
 
 
+def _holds(folder: str | Path, kind: str) -> bool:
+    """Whether `folder` has a trial file of `kind` (named `<kind>_NNNN*.mcap`, as collected)."""
+    return any(Path(folder).glob(f"{kind}_*.mcap"))
+
+
 def rehearsal_kind(folder: str | Path) -> str:
     """The trials a rehearsal folder holds: "cued" (the cued split) if it has any, else "grasp"."""
-    return "cued" if any(Path(folder).glob("cued_*.mcap")) else "grasp"
+    return "cued" if _holds(folder, "cued") else "grasp"
 
 
 def load_alternates(
@@ -346,7 +352,7 @@ def load_alternates(
     if not keep:
         raise VMDNNError(f"{alt.folder}: none of its trials matches one in {trials.folder}")
     idx = torch.tensor(keep)
-    what = "trials" if kind == "trial" else f"{kind}s"
+    what = {"trial": "trials", "grasp": "grasps", "cued": "cued grasps"}.get(kind, f"{kind}s")
     note = f"alternates: {len(keep)} executions of {len(set(base))} {what} from {alt.folder}"
     return (alt.images[idx], torch.tensor(base) + offset), note
 
