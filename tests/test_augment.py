@@ -74,3 +74,28 @@ def test_paste_swaps_the_screen_for_a_clip_of_the_same_gesture():
     assert donors.paste(x, torch.tensor([0, 1, 2]), 0.0, torch.Generator().manual_seed(0)) is x
     with pytest.raises(VMDNNError, match="swap must be in 0..1"):
         TrainConfig(swap=-0.1)
+
+
+def test_stretch_scales_the_screen_picture_about_the_figure_base():
+    clips = torch.stack([rest_view().expand(GESTURE_STEPS, -1, -1).clone() for _ in range(2)])
+    clips[0, ::2, 10:20, 16:24] = 30  # a figure blinking behind the table edge's middle
+    donors = ScreenDonors(clips, torch.tensor([0, 1]), row_gestures=torch.tensor([0, -1]), rest_frame=rest_view())
+    cx, cy = donors.base
+    assert abs(cx - 19.5) < 0.6 and cy == 20  # the figure's centre column, the table edge below it
+    x = torch.full((2, 120, 48, 64), 200, dtype=torch.uint8)
+    x[:, :, 12:20, 16:24] = 30  # an 8 x 8 figure standing on the edge (rows 12-19)
+    x[:, :, 40:] = 33  # a box on the table
+    rows = torch.tensor([0, 1])
+    out = donors.stretch(x, rows, 0.5, torch.Generator().manual_seed(0))
+    sx, sy = 1.0 + 0.5 * (2.0 * torch.rand(2, 2, generator=torch.Generator().manual_seed(0)) - 1.0)[0]
+    dark = out[0, 0, :40] < 115  # above the box
+    height, width = int(dark.any(dim=1).sum()), int(dark.any(dim=0).sum())
+    assert abs(height - 8 * sy) <= 1.0 and abs(width - 8 * sx) <= 1.0  # scaled by the drawn factors
+    assert dark[19].any() and not dark[20:40].any()  # still standing on the table edge
+    assert torch.equal(out[1], x[1])  # a row without a gesture is kept
+    assert torch.equal(out[:, GESTURE_STEPS:], x[:, GESTURE_STEPS:])  # after the gesture phase: kept
+    assert torch.equal(out[:, :, 22:], x[:, :, 22:])  # the table and the box: kept
+    assert (x[:, :, 12:20, 16:24] == 30).all()  # the input is not changed in place
+    assert donors.stretch(x, rows, 0.0, torch.Generator().manual_seed(0)) is x
+    with pytest.raises(VMDNNError, match="stretch must be in 0..0.5"):
+        TrainConfig(stretch=0.6)

@@ -170,7 +170,7 @@ def test_rehearsal_and_jitter(tr):
     # more epochs on the run (DAgger rounds) keep its recipe
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
-        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0,
+        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0,
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -203,6 +203,13 @@ def test_screen_swap(tr):
     assert r.exit_code == 0, r.output
     assert "screen swap: the gesture phases of 4 trials' and 4 clips from data/pretrain" in r.output
     assert train_run.recipe_of(tr / "runs" / "cnn-fast")["swap"] == 0.5
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "stretched", "--swap", "0", "--stretch", "0.15",
+              "--rehearse", "none")  # fmt: skip
+    assert r.exit_code == 0 and "screen stretch: each drawn trial's screen picture 0.85-1.15" in r.output, r.output
+    assert "screen swap" not in r.output
+    assert train_run.recipe_of(tr / "stretched")["stretch"] == 0.15
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.7")
+    assert r.exit_code != 0 and "stretch must be in 0..0.5" in r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "1.5")
     assert r.exit_code != 0 and "swap must be in 0..1" in r.output
     # on by default (0.5) when the clips are there, off in the paper recipe
@@ -219,6 +226,8 @@ def test_screen_swap(tr):
     assert train_run.recipe_of(tr / "noclips")["swap"] == 0.0
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "0.5")
     assert r.exit_code != 0 and "--swap needs the pretrain split's gesture clips" in r.output, r.output
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.1")
+    assert r.exit_code != 0 and "--stretch needs the pretrain split's gesture clips" in r.output, r.output
 
 
 def test_freeze_vision_keeps_the_convolutions(tr):

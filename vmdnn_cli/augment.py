@@ -13,6 +13,8 @@ gesture phase the way people vary, without changing what the trial teaches:
 `ScreenDonors` (TrainConfig.swap) pastes another performance of the same gesture, by another
 subject or take, over a drawn trial's screen during the gesture phase: a network that fits 198
 trials can otherwise key its arm plan to which clip played with which layout (docs/training.md).
+`ScreenDonors.stretch` (TrainConfig.stretch) scales the screen's picture about the figure's base,
+width and height apart: people differ in build (the novel subject is shorter and broader).
 
 Every draw is seeded by the caller's generator, so an epoch is reproducible.
 
@@ -70,6 +72,7 @@ def jitter(images: torch.Tensor, strength: float, g: torch.Generator) -> torch.T
 # ---- another subject on the screen ----------------------------------------------------------------
 
 TABLE_TOLERANCE = 3  # grey levels: a pixel still showing the bare table
+MOTION_GREY = 4.0  # grey levels of per-pixel std over a clip: where the figure moves
 
 
 def screen_mask(rest_frame: torch.Tensor) -> torch.Tensor:
@@ -100,6 +103,7 @@ class ScreenDonors:
         self.clips, self.mask = clips, screen_mask(rest_frame)  # the mask from a view of the bare table
         self.row_gestures = row_gestures
         self.by_gesture = {int(g): torch.nonzero(clip_gestures == g).flatten() for g in clip_gestures.unique()}
+        self.base = figure_base(clips, self.mask)
 
     def paste(self, images: torch.Tensor, rows: torch.Tensor, chance: float, g: torch.Generator) -> torch.Tensor:
         """uint8 (B, T, H, W) of training rows `rows` -> a copy where, with `chance` each, the screen
@@ -117,3 +121,46 @@ class ScreenDonors:
             n = min(clip.shape[0], images.shape[1])
             out[b, :n, self.mask] = clip[:n, self.mask]
         return images if out is None else out
+
+    def stretch(self, images: torch.Tensor, rows: torch.Tensor, amount: float, g: torch.Generator) -> torch.Tensor:
+        """uint8 (B, T, H, W) of training rows `rows` -> a copy where every row with a gesture has the
+        screen of steps 1..50 scaled about the figure's base (`self.base`) by a width and a height
+        factor drawn in 1 +- `amount` (drawn with `g`, for every row, so the stream does not depend
+        on the rows)."""
+        B, T, H, W = images.shape
+        factors = 1.0 + amount * (2.0 * torch.rand(B, 2, generator=g) - 1.0)  # (B, 2): width, height
+        keep = [b for b, row in enumerate(rows.tolist()) if int(self.row_gestures[row]) >= 0]
+        if amount <= 0 or not keep:
+            return images
+        n = min(GESTURE_STEPS, T)
+        cx, cy = self.base
+        xs = torch.arange(W, dtype=torch.float32)
+        ys = torch.arange(H, dtype=torch.float32)
+        sel = torch.tensor(keep)
+        sx, sy = factors[sel, 0, None], factors[sel, 1, None]  # (K, 1)
+        src_x = (cx + (xs - cx) / sx) * (2.0 / W) + (1.0 / W - 1.0)  # (K, W), grid_sample's [-1, 1]
+        src_y = (cy + (ys - cy) / sy) * (2.0 / H) + (1.0 / H - 1.0)  # (K, H)
+        grid = torch.stack(torch.broadcast_tensors(src_x[:, None, :], src_y[:, :, None]), dim=-1)  # (K, H, W, 2)
+        frames = images[sel, :n].float()  # (K, n, H, W): the steps as channels share one grid
+        warped = torch.nn.functional.grid_sample(frames, grid, mode="bilinear", padding_mode="border",
+                                                 align_corners=False)  # fmt: skip
+        out = images.clone()
+        part = out[sel, :n]
+        part[:, :, self.mask] = warped.round_().clamp_(0, 255).to(torch.uint8)[:, :, self.mask]
+        out[sel, :n] = part
+        return out
+
+
+def figure_base(clips: torch.Tensor, mask: torch.Tensor) -> tuple[float, float]:
+    """(column, row) of the gesturing figure's base in the image: the column the figure's motion
+    centres on (per-pixel std over the clips' steps, inside `mask`), the row where the screen meets
+    the table in that column (the figure stands behind the table edge)."""
+    motion = clips[:, :GESTURE_STEPS].float().std(dim=1).mean(dim=0) * mask  # (H, W)
+    weight = (motion > MOTION_GREY).float() * motion
+    if weight.sum() <= 0:  # no motion: the screen's middle
+        cols = torch.nonzero(mask.any(dim=0)).flatten().float()
+        cx = float(cols.mean())
+    else:
+        cx = float((weight.sum(dim=0) * torch.arange(mask.shape[1])).sum() / weight.sum())
+    cy = float(mask[:, round(cx)].sum())  # rows above the table edge in that column
+    return cx, cy

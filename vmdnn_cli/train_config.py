@@ -52,6 +52,10 @@ class TrainConfig:
     """Chance that a drawn trial's screen during the gesture phase shows another performance of its
     gesture (a pretrain clip or another TR trial's, any training subject; `augment.ScreenDonors`),
     when the pretrain gesture clips are found (not in the paper, see docs/training.md; 0: off)."""
+    stretch: float = 0.0
+    """Largest relative change (0..0.5) of the width and the height of the screen's picture during
+    the gesture phase, drawn apart for each drawn trial (`augment.ScreenDonors.stretch`, needs the
+    pretrain gesture clips like `swap`; not in the paper, see docs/training.md; 0: off)."""
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
@@ -86,6 +90,8 @@ class TrainConfig:
         for name in ("augment", "jitter", "swap"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
+        if not 0 <= self.stretch <= 0.5:
+            raise VMDNNError(f"train config: stretch must be in 0..0.5, got {self.stretch}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
 

@@ -192,6 +192,7 @@ def prepare_training(
     rehearse: str | Path | None = None,
     freeze_vision: bool | None = None,
     swap: float | None = None,
+    stretch: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -213,7 +214,7 @@ def prepare_training(
         k: v
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
-                     ("freeze_vision", freeze_vision), ("swap", swap))
+                     ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -255,9 +256,17 @@ def prepare_training(
     if cfg.swap > 0 and swap is None and not _holds(clips_folder, "gesture"):
         notes.append(f"screen swap off: no pretrain gesture clips in {clips_folder} (`vmdnn collect --split pretrain`)")
         cfg = replace(cfg, swap=0.0)  # the recipe's default needs the clips; an explicit --swap does
-    if cfg.swap > 0:
-        screens, note = screen_donors(trials, rehearsal, clips_folder)
-        notes.append(note + f", pasted over a drawn trial's screen with chance {cfg.swap:g}")
+    if cfg.stretch > 0 and stretch is None and not _holds(clips_folder, "gesture"):
+        notes.append(f"screen stretch off: no pretrain gesture clips in {clips_folder}")
+        cfg = replace(cfg, stretch=0.0)
+    if cfg.swap > 0 or cfg.stretch > 0:
+        screens, note = screen_donors(trials, rehearsal, clips_folder, "--swap" if cfg.swap > 0 else "--stretch")
+        if cfg.swap > 0:
+            notes.append(note + f", pasted over a drawn trial's screen with chance {cfg.swap:g}")
+        if cfg.stretch > 0:
+            notes.append(f"screen stretch: each drawn trial's screen picture {1 - cfg.stretch:g}-{1 + cfg.stretch:g} "
+                         f"times as wide and, apart, as high, about the figure's base (column {screens.base[0]:.1f}, "
+                         f"row {screens.base[1]:.0f})")  # fmt: skip
     alternates = None
     if perturbed is None:  # the robustness data beside the trials and the run's own on-policy trials
         base = Path(data)
@@ -287,19 +296,22 @@ def prepare_training(
     return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens)
 
 
-def screen_donors(trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Path) -> tuple[ScreenDonors, str]:
+def screen_donors(
+    trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Path, option: str = "--swap"
+) -> tuple[ScreenDonors, str]:
     """The gesture phases to paste (--swap): the pretrain gesture clips in `clips_folder` and the
     trials' own; every row's gesture id (-1 for the rehearsed pretrain grasps). The clips are
-    required: their first frame (the bare table) tells where the screen ends (augment.screen_mask)."""
+    required: their first frame (the bare table) tells where the screen ends (augment.screen_mask),
+    their motion where the figure stands (--stretch). `option` names the option in errors."""
     steps = PHASES["gesture"][1]
     if not _holds(clips_folder, "gesture"):
         raise VMDNNError(
-            f"--swap needs the pretrain split's gesture clips in {clips_folder}; collect them with "
+            f"{option} needs the pretrain split's gesture clips in {clips_folder}; collect them with "
             "`vmdnn collect --split pretrain`"
         )
     clips = load_trials(clips_folder, kind="gesture")
     if clips.n_steps < steps:
-        raise VMDNNError(f"--swap: the clips in {clips.folder} have {clips.n_steps} steps, fewer than {steps}")
+        raise VMDNNError(f"{option}: the clips in {clips.folder} have {clips.n_steps} steps, fewer than {steps}")
     trial_gestures = _gesture_ids(trials)
     donors = ScreenDonors(
         torch.cat([trials.images[:, :steps], clips.images[:, :steps]]),
@@ -371,6 +383,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["jitter"] = train_cfg.get("jitter", 0.0)
     options["freeze_vision"] = train_cfg.get("freeze_vision", False)
     options["swap"] = train_cfg.get("swap", 0.0)
+    options["stretch"] = train_cfg.get("stretch", 0.0)
     folder = json.loads(fit.read_text()).get("rehearse") if fit.exists() else None
     options["rehearse"] = folder or "none"
     return options

@@ -370,7 +370,8 @@ def train(
     `alternates` = (images (M, T, 48, 64), base (M,)): other image sequences of trial base[m] with
     the same teaching signal (perturbed executions, perturb.py). Each time a trial is drawn, one of
     its alternates replaces its images with probability cfg.augment; an epoch costs the same.
-    `screens`: other performances of each row's gesture, pasted with chance cfg.swap (augment.py).
+    `screens`: other performances of each row's gesture, pasted with chance cfg.swap, and the
+    screen's picture stretched by up to cfg.stretch (augment.py).
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
     targets = _prepare_targets(targets, images)
@@ -391,6 +392,8 @@ def train(
         raw = pick(idx, epoch)  # (B, T, H, W) uint8
         if screens is not None and cfg.swap > 0:
             raw = screens.paste(raw, idx, cfg.swap, g)
+        if screens is not None and cfg.stretch > 0:
+            raw = screens.stretch(raw, idx, cfg.stretch, g)
         x = jitter(raw, cfg.jitter, g).to(device)  # (B, T, 1, H, W)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         log_probs = model(x)  # (B, T, 11, 10)

@@ -142,6 +142,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        stretch: Annotated[
+            float | None,
+            typer.Option(
+                help="Largest relative change 0..0.5 of the screen picture's width and height during "
+                "the gesture phase, drawn apart per drawn trial (default: the recipe's).",
+                show_default=False,
+            ),
+        ] = None,
         rehearse: Annotated[
             str | None,
             typer.Option(
@@ -180,6 +188,7 @@ def register(app: typer.Typer) -> None:
                 attend_weight=attend_weight,
                 jitter=jitter,
                 swap=swap,
+                stretch=stretch,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
             )
