@@ -42,6 +42,25 @@ GRASP_STEP = sum(PHASES["grasp"]) // 2 - 1  # 0-based: the grasp phase's middle 
 SLACK_DEG = 3.5
 
 
+class ImageSet:
+    """Images and commands, as `grasp_errors` reads them (a TrialSet's images edited by a probe)."""
+
+    def __init__(self, images, commands):
+        self.images, self.commands = images, commands
+
+    def __len__(self):
+        return len(self.images)
+
+
+def worst_joint_summary(worst: np.ndarray) -> dict:
+    """n, the worst arm joint's median |error| and the share within SLACK_DEG, as the JSON files hold them."""
+    return {
+        "n": len(worst),
+        "worst_joint_deg_median": round(float(np.median(worst)), 2),
+        "pc_within_slack": round(100 * float((worst < SLACK_DEG).mean()), 1),
+    }
+
+
 def grasp_errors(model, trials, batch_size: int = 20) -> np.ndarray:
     """(N, 7) signed arm-joint error (degrees) of the decoded command at the grasp step."""
     out = []
@@ -101,9 +120,7 @@ def main() -> None:
         per_joint = np.median(np.abs(err), axis=0)
         name = f"{split}:{kind}"
         out[name] = {
-            "n": len(err),
-            "worst_joint_deg_median": round(float(np.median(worst)), 2),
-            "pc_within_slack": round(100 * float((worst < SLACK_DEG).mean()), 1),
+            **worst_joint_summary(worst),
             "per_joint_deg_median": {c: round(float(v), 2) for c, v in zip(ARM, per_joint)},
             "seconds": round(time.perf_counter() - t0, 1),
         }

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from open_loop_splits import SLACK_DEG, grasp_errors
+from open_loop_splits import SLACK_DEG, ImageSet, grasp_errors, worst_joint_summary
 
 from vmdnn_cli.dataset import load_trials
 from vmdnn_cli.timeline import PHASES
@@ -46,17 +46,7 @@ TABLE_EDGE_ROW = 26  # the table's far edge in the home view (rows above it: the
 SCREEN_TOLERANCE = 2  # grey levels: a pixel still showing the dark screen
 
 
-class _Set:
-    """Images and commands, as `grasp_errors` reads them."""
-
-    def __init__(self, images, commands):
-        self.images, self.commands = images, commands
-
-    def __len__(self):
-        return len(self.images)
-
-
-def lit_screen(grasps, donors) -> _Set:
+def lit_screen(grasps, donors) -> ImageSet:
     """The grasps' images with the dark screen of steps 1-50 replaced by the donors' lit screen."""
     images = grasps.images.clone()
     for i in range(len(grasps)):
@@ -66,7 +56,7 @@ def lit_screen(grasps, donors) -> _Set:
             mask = ((grasps.images[i, s].int() - screen).abs() <= SCREEN_TOLERANCE) & (screen < 128)
             mask[TABLE_EDGE_ROW:] = False
             images[i, s][mask] = donor[s][mask]
-    return _Set(images, grasps.commands)
+    return ImageSet(images, grasps.commands)
 
 
 def main() -> None:
@@ -99,7 +89,7 @@ def main() -> None:
             tr = load_trials(folder, kind="trial")
             donors, _ = screen_donors(tr, None, args.data / "pretrain")
             rows = torch.arange(len(tr))
-            trials = _Set(donors.paste(tr.images, rows, 1.0, torch.Generator().manual_seed(0)), tr.commands)
+            trials = ImageSet(donors.paste(tr.images, rows, 1.0, torch.Generator().manual_seed(0)), tr.commands)
         elif kind == "lit":
             if not (args.heldout / "obj").is_dir():
                 print(f"{name}: {args.heldout / 'obj'} (the lit screens) not found, skipped")
@@ -108,11 +98,7 @@ def main() -> None:
         else:
             trials = load_trials(folder, kind=kind)
         worst = np.abs(grasp_errors(model, trials)).max(axis=1)
-        out[name] = {
-            "n": len(worst),
-            "worst_joint_deg_median": round(float(np.median(worst)), 2),
-            "pc_within_slack": round(100 * float((worst < SLACK_DEG).mean()), 1),
-        }
+        out[name] = worst_joint_summary(worst)
         print(f"{name:28} n {len(worst):4d}  worst joint {np.median(worst):6.2f}°  "
               f"within {SLACK_DEG}° {100 * (worst < SLACK_DEG).mean():5.1f} %")  # fmt: skip
     path = args.run / "rehearsal_probe.json"

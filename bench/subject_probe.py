@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from open_loop_splits import SLACK_DEG, grasp_errors
+from open_loop_splits import SLACK_DEG, ImageSet, grasp_errors, worst_joint_summary
 
 from vmdnn_cli.dataset import load_trials
 from vmdnn_cli.gestures import screen_frames
@@ -48,14 +48,6 @@ GROUPS = {
     "timing": ("warp", "peak", "hold", "end", "offset"),
     "motion": ("amplitude", "noise", "hand"),
 }
-
-
-class _Set:
-    def __init__(self, images, commands):
-        self.images, self.commands = images, commands
-
-    def __len__(self):
-        return len(self.images)
 
 
 def variant(own: str, group: str | None):
@@ -105,12 +97,8 @@ def main() -> None:
                 diff = (images.int() - tr.images.int()).abs()[:, :GESTURE_END]
                 print(f"  re-rendered vs recorded, steps 1-50: max |diff| {int(diff.max())}, "
                       f"mean {float(diff.float().mean()):.3f} grey levels")  # fmt: skip
-            worst = np.abs(grasp_errors(model, _Set(images, tr.commands))).max(axis=1)
-            out[name] = {
-                "n": len(worst),
-                "worst_joint_deg_median": round(float(np.median(worst)), 2),
-                "pc_within_slack": round(100 * float((worst < SLACK_DEG).mean()), 1),
-            }
+            worst = np.abs(grasp_errors(model, ImageSet(images, tr.commands))).max(axis=1)
+            out[name] = worst_joint_summary(worst)
             print(f"{name:22} worst joint {np.median(worst):6.2f}°  within {SLACK_DEG}° "
                   f"{100 * (worst < SLACK_DEG).mean():5.1f} %  ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
     finally:
