@@ -170,7 +170,7 @@ def test_rehearsal_and_jitter(tr):
     # more epochs on the run (DAgger rounds) keep its recipe
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
-        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0,
+        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "ema": 0.0,
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -184,6 +184,17 @@ def test_rehearsal_and_jitter(tr):
     assert r.exit_code != 0 and "Traceback" not in r.output and r.output.startswith("error: ")
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--jitter", "2")
     assert r.exit_code != 0 and "jitter must be in 0..1" in r.output
+
+
+def test_weight_average_option(tr):
+    """--ema writes the weights' moving average as model.pt; DAgger rounds keep it; bad values are one line."""
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--ema", "0.99", "--rehearse", "none")
+    assert r.exit_code == 0 and "weight average: model.pt holds the weights' moving average (decay 0.99" in r.output
+    out = tr / "runs" / "cnn-fast"
+    assert train_run.recipe_of(out)["ema"] == 0.99
+    assert set(load_checkpoint(out / "model.pt")) >= {"model", "train_model", "ema_updates"}
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--ema", "1")
+    assert r.exit_code != 0 and "Traceback" not in r.output and "ema must be in 0..1" in r.output, r.output
 
 
 def test_cued_rehearsal(tr):

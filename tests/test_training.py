@@ -10,7 +10,14 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, load_vision
 from vmdnn_cli.model_config import get_condition
 from vmdnn_cli.train_config import TrainConfig, get_train_config
-from vmdnn_cli.training import load_checkpoint, load_model, param_groups, pretrain_vision, train
+from vmdnn_cli.training import (
+    WeightAverage,
+    load_checkpoint,
+    load_model,
+    param_groups,
+    pretrain_vision,
+    train,
+)
 
 N, T = 4, 10
 
@@ -103,6 +110,57 @@ def test_checkpoint_round_trip_and_resume(tmp_path):
     resumed, _ = load_model(tmp_path / "model.pt")
     for k, v in straight.state_dict().items():
         torch.testing.assert_close(resumed.state_dict()[k], v, atol=1e-5, rtol=1e-4)
+
+
+def test_weight_average_follows_the_ramped_decay():
+    lin = torch.nn.Linear(2, 1)
+    w0 = lin.weight.detach().clone()
+    avg = WeightAverage(lin, 0.5)
+    with torch.no_grad():
+        lin.weight.add_(1.0)
+    avg.update()  # decay min(0.5, 1 / 10) = 0.1
+    torch.testing.assert_close(avg.averaged_state()["weight"], w0 + 0.9)
+    with torch.no_grad():
+        lin.weight.add_(1.0)  # now w0 + 2
+    avg.update()  # decay min(0.5, 2 / 11)
+    d = 2 / 11
+    torch.testing.assert_close(avg.averaged_state()["weight"], d * (w0 + 0.9) + (1 - d) * (w0 + 2))
+    for _ in range(20):
+        avg.update()  # the ramp is capped at 0.5: the average closes in on the weights
+    torch.testing.assert_close(avg.averaged_state()["weight"], w0 + 2, atol=1e-4, rtol=0)
+    assert WeightAverage(lin, 0.0).checkpoint_entries() == {}  # off: the checkpoint is as before
+
+
+def test_weight_average_is_the_model_and_an_interrupted_run_resumes_it(tmp_path):
+    imgs, tgt = data()
+    plain = model()
+    train(plain, imgs, tgt, small(epochs=4), tmp_path / "plain")
+    assert "train_model" not in load_checkpoint(tmp_path / "plain" / "model.pt")
+
+    averaged = model()
+    result = train(averaged, imgs, tgt, small(epochs=4, ema=0.9), tmp_path / "ema")
+    ckpt = load_checkpoint(tmp_path / "ema" / "model.pt")
+    assert ckpt["ema_updates"] == 4 * (N // 2) and result.epoch == 4
+    for k, v in plain.state_dict().items():  # the average does not change the training itself
+        torch.testing.assert_close(ckpt["train_model"][k], v, atol=1e-5, rtol=1e-4)
+    assert any(not torch.allclose(ckpt["model"][k], v) for k, v in ckpt["train_model"].items())
+    for k, v in averaged.state_dict().items():  # the caller's model ends as the written average
+        torch.testing.assert_close(v, ckpt["model"][k])
+
+    def interrupt_after_2(record):
+        if record["epoch"] == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(model(), imgs, tgt, small(epochs=4, ema=0.9), tmp_path / "cut", on_epoch=interrupt_after_2)
+    assert load_checkpoint(tmp_path / "cut" / "model.pt")["ema_updates"] == 2 * (N // 2)
+    train(model(seed=1), imgs, tgt, small(epochs=4, ema=0.9), tmp_path / "cut")
+    resumed = load_checkpoint(tmp_path / "cut" / "model.pt")
+    for key in ("model", "train_model"):
+        for k, v in ckpt[key].items():
+            torch.testing.assert_close(resumed[key][k], v, atol=1e-5, rtol=1e-4)
+    with pytest.raises(VMDNNError, match="ema must be in 0..1"):
+        TrainConfig(ema=1.0)
 
 
 def test_resume_refuses_another_condition(tmp_path):

@@ -66,6 +66,11 @@ class TrainConfig:
     """Weight of the neck channels' KL at the attend and observe steps (55-65), where the head must
     turn to the target before the tutor's images give it away; 1 is the paper's eq. 5 (see
     docs/training.md)."""
+    ema: float = 0.0
+    """Decay (per update) of an exponential moving average of the weights, written as the run's
+    model (the trained weights are kept beside it for resuming); 0.999 averages over about the last
+    1,000 updates, some 33 epochs of the default (Polyak averaging; not in the paper, see
+    docs/training.md; 0: off, the last update's weights)."""
     seed: int = 0
     """Seed of the order in which trials are drawn (the caller seeds the model's initialisation)."""
     num_threads: int = 0
@@ -90,6 +95,8 @@ class TrainConfig:
         for name in ("augment", "jitter", "swap"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
+        if not 0 <= self.ema < 1:
+            raise VMDNNError(f"train config: ema must be in 0..1 (below 1), got {self.ema}")
         if not 0 <= self.stretch <= 0.5:
             raise VMDNNError(f"train config: stretch must be in 0..0.5, got {self.stretch}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:

@@ -193,6 +193,7 @@ def prepare_training(
     freeze_vision: bool | None = None,
     swap: float | None = None,
     stretch: float | None = None,
+    ema: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -214,7 +215,8 @@ def prepare_training(
         k: v
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
-                     ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch))
+                     ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch),
+                     ("ema", ema))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -251,6 +253,8 @@ def prepare_training(
         notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials")
     if cfg.jitter > 0:
         notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
+    if cfg.ema > 0:
+        notes.append(f"weight average: model.pt holds the weights' moving average (decay {cfg.ema:g} an update)")
     screens = None
     clips_folder = Path(data).with_name(PRETRAIN_SPLIT)
     if cfg.swap > 0 and swap is None and not _holds(clips_folder, "gesture"):
@@ -384,6 +388,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["freeze_vision"] = train_cfg.get("freeze_vision", False)
     options["swap"] = train_cfg.get("swap", 0.0)
     options["stretch"] = train_cfg.get("stretch", 0.0)
+    options["ema"] = train_cfg.get("ema", 0.0)
     folder = json.loads(fit.read_text()).get("rehearse") if fit.exists() else None
     options["rehearse"] = folder or "none"
     return options

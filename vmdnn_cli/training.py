@@ -233,6 +233,49 @@ def _alternate_picker(
 # ---- the epoch loop shared by both trainings -----------------------------------------------------
 
 
+class WeightAverage:
+    """Exponential moving average of a model's floating-point state (TrainConfig.ema; off at 0).
+
+    The decay ramps up as min(ema, (1 + k) / (10 + k)) over the k-th update, so the average soon
+    forgets the initial (pretrained) weights. A resumed run continues the average and its count
+    from the checkpoint ("model" holds the average, "train_model" the trained weights).
+    """
+
+    def __init__(self, model: nn.Module, ema: float, ckpt: dict | None = None):
+        self.model, self.ema = model, ema
+        self.avg: dict[str, torch.Tensor] = {}
+        self.updates = 0
+        if ema <= 0:
+            return
+        source = ckpt["model"] if ckpt is not None and "train_model" in ckpt else model.state_dict()
+        state = model.state_dict()
+        self.avg = {k: source[k].detach().to(v.device).clone() for k, v in state.items() if v.is_floating_point()}
+        self.updates = int(ckpt.get("ema_updates", 0)) if ckpt is not None and "train_model" in ckpt else 0
+
+    @torch.no_grad()
+    def update(self) -> None:
+        if self.ema <= 0:
+            return
+        decay = min(self.ema, (1 + self.updates) / (10 + self.updates))
+        state = self.model.state_dict()
+        keys = list(self.avg)
+        torch._foreach_lerp_([self.avg[k] for k in keys], [state[k].detach() for k in keys], 1.0 - decay)
+        self.updates += 1
+
+    def averaged_state(self) -> dict:
+        state = self.model.state_dict()
+        return {k: self.avg.get(k, v).clone() for k, v in state.items()}
+
+    def checkpoint_entries(self) -> dict:
+        if self.ema <= 0:
+            return {}
+        return {"model": self.averaged_state(), "train_model": self.model.state_dict(), "ema_updates": self.updates}
+
+    def load_into_model(self) -> None:
+        if self.ema > 0:
+            self.model.load_state_dict(self.averaged_state())
+
+
 def _fit(
     *,
     net: nn.Module,
@@ -271,7 +314,7 @@ def _fit(
             raise VMDNNError(
                 f"{ckpt_path}: written with freeze_vision {frozen}, not {cfg.freeze_vision}; use another --out"
             )
-        model.load_state_dict(ckpt["model"])
+        model.load_state_dict(ckpt.get("train_model", ckpt["model"]))  # the trained, not the averaged
         load_extra(ckpt)
         optimizer.load_state_dict(ckpt["optimizer"])
         for group in optimizer.param_groups:  # this run's decay wins over the stored one
@@ -285,6 +328,8 @@ def _fit(
         log_path.write_text("".join(ln + "\n" for ln in kept_lines))
 
     last_saved = resumed_from  # epoch of the checkpoint on disk that this run may fall back to
+    ema = cfg.ema if net is model else 0.0  # the end-to-end model; a pretraining head is not averaged
+    averaged = WeightAverage(model, ema, ckpt if resumed_from is not None else None)
 
     def kept() -> str:
         if last_saved is None:
@@ -302,6 +347,7 @@ def _fit(
                 )
         state = {
             "model": model.state_dict(),
+            **averaged.checkpoint_entries(),  # with cfg.ema: "model" is the average, "train_model" the weights
             "optimizer": optimizer.state_dict(),
             "config": asdict(model.cfg),
             "train_config": cfg.to_dict(),
@@ -336,6 +382,7 @@ def _fit(
             if cfg.grad_clip > 0:
                 nn.utils.clip_grad_norm_([p for _, p in named_params], cfg.grad_clip)
             optimizer.step()
+            averaged.update()
             total += loss.item() * len(idx)
             parts.append(part)
         record = {"epoch": epoch, "loss": total / n_trials, **epoch_metrics(parts), "lr": cfg.lr_at(epoch)}
@@ -347,6 +394,7 @@ def _fit(
             checkpoint(epoch, record["loss"])
         if on_epoch is not None:
             on_epoch(record)
+    averaged.load_into_model()  # the caller goes on with the weights the checkpoint's "model" holds
     last = history[-1] if history else {"epoch": start, "loss": math.nan}
     return TrainResult(ckpt_path, last["epoch"], last["loss"], resumed_from, history)
 

@@ -150,6 +150,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        ema: Annotated[
+            float | None,
+            typer.Option(
+                help="Decay 0..1 per update of a moving average of the weights, written as the "
+                "run's model (e.g. 0.999; default: the recipe's, 0 = off).",
+                show_default=False,
+            ),
+        ] = None,
         rehearse: Annotated[
             str | None,
             typer.Option(
@@ -189,6 +197,7 @@ def register(app: typer.Typer) -> None:
                 jitter=jitter,
                 swap=swap,
                 stretch=stretch,
+                ema=ema,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
             )
