@@ -171,6 +171,7 @@ def test_rehearsal_and_jitter(tr):
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "ema": 0.0,
+        "gesture_loss": 0.0,
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -239,6 +240,32 @@ def test_screen_swap(tr):
     assert r.exit_code != 0 and "--swap needs the pretrain split's gesture clips" in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.1")
     assert r.exit_code != 0 and "--stretch needs the pretrain split's gesture clips" in r.output, r.output
+
+
+def test_gesture_loss_keeps_pretraining_on(tr):
+    """--gesture-loss trains pretraining's gesture reading beside the trials; the run keeps its head,
+    its recipe, and refuses to resume the other way; without clips an explicit one is refused."""
+    write_folder(tr / "data" / "pretrain", "gesture", n=4)
+    r = vmdnn("train", "-c", "mstnn-fast", *TINY, "--gesture-loss", "1", "--swap", "0", "--rehearse", "none")
+    assert r.exit_code == 0 and "gesture loss 1: pretraining's gesture reading" in r.output, r.output
+    assert "on the 8 gesture phases of the trials and clips" in r.output and "screen swap" not in r.output
+    out = tr / "runs" / "mstnn-fast"
+    record = json.loads((out / "log.jsonl").read_text().splitlines()[-1])
+    assert record["gesture_ce"] > 0 and 0 <= record["gesture_acc"] <= 1
+    ckpt = load_checkpoint(out / "model.pt")
+    assert set(ckpt["gesture_head"]) == {"weight", "bias"} and ckpt["train_config"]["gesture_loss"] == 1
+    assert train_run.recipe_of(out)["gesture_loss"] == 1
+    r = vmdnn("train", "-c", "mstnn-fast", "--epochs", "3", "--batch-size", "2", "--gesture-loss", "2",
+              "--swap", "0", "--rehearse", "none")  # fmt: skip
+    assert r.exit_code == 0 and "resuming" in r.output, r.output  # another weight, the same parameters
+    r = vmdnn("train", "-c", "mstnn-fast", "--epochs", "4", "--batch-size", "2", "--swap", "0", "--rehearse", "none")
+    assert r.exit_code != 0 and "Traceback" not in r.output and "(--gesture-loss on / off)" in r.output, r.output
+    r = vmdnn("train", "-c", "mstnn-fast", *TINY, "--out", "bad", "--gesture-loss", "-1")
+    assert r.exit_code != 0 and "gesture_loss must be >= 0" in r.output, r.output
+    for p in (tr / "data" / "pretrain").glob("gesture_*.mcap"):
+        p.unlink()
+    r = vmdnn("train", "-c", "mstnn-fast", *TINY, "--out", "bad", "--gesture-loss", "1")
+    assert r.exit_code != 0 and "--gesture-loss needs the pretrain split's gesture clips" in r.output, r.output
 
 
 def test_freeze_vision_keeps_the_convolutions(tr):

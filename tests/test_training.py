@@ -5,6 +5,7 @@ import json
 import pytest
 import torch
 
+from vmdnn_cli.augment import ScreenDonors
 from vmdnn_cli.encoding import encode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, load_vision
@@ -161,6 +162,28 @@ def test_weight_average_is_the_model_and_an_interrupted_run_resumes_it(tmp_path)
             torch.testing.assert_close(resumed[key][k], v, atol=1e-5, rtol=1e-4)
     with pytest.raises(VMDNNError, match="ema must be in 0..1"):
         TrainConfig(ema=1.0)
+
+
+def test_gesture_loss_trains_the_gesture_reading(tmp_path):
+    """With cfg.gesture_loss the drawn gesture phases are classified beside the trials' loss, and
+    the reading is learned (a bright block in the quadrant the gesture names)."""
+    imgs, tgt = data()
+    clips = torch.full((8, T, 48, 64), 90, dtype=torch.uint8)
+    labels = torch.arange(8) % 4
+    for i, g in enumerate(labels.tolist()):
+        r, c = divmod(g, 2)
+        clips[i, 2:, r * 24 : r * 24 + 24, c * 32 : c * 32 + 32] = 230
+    donors = ScreenDonors(clips, labels, labels[:N], rest_frame=clips[0, 0])
+    torch.manual_seed(0)
+    fast = VMDNN(get_condition("mstnn-fast"))  # PFC's tau 1: read within the 10 steps
+    result = train(fast, imgs, tgt, small(epochs=12, lr=1e-2, gesture_loss=1.0, jitter=0.0), tmp_path,
+                   resume=False, screens=donors)  # fmt: skip
+    ce = [r["gesture_ce"] for r in result.history]
+    assert ce[-1] < 0.5 * ce[0] and result.history[-1]["gesture_acc"] == 1.0, ce
+    plain = train(model(), imgs, tgt, small(epochs=1), tmp_path / "plain", resume=False)
+    assert "gesture_ce" not in plain.history[0]
+    with pytest.raises(VMDNNError, match="gesture_loss needs the screen donors"):
+        train(model(), imgs, tgt, small(epochs=1, gesture_loss=1.0), tmp_path / "none", resume=False)
 
 
 def test_resume_refuses_another_condition(tmp_path):

@@ -101,6 +101,7 @@ class ScreenDonors:
         self, clips: torch.Tensor, clip_gestures: torch.Tensor, row_gestures: torch.Tensor, rest_frame: torch.Tensor
     ):
         self.clips, self.mask = clips, screen_mask(rest_frame)  # the mask from a view of the bare table
+        self.clip_gestures = clip_gestures
         self.row_gestures = row_gestures
         self.by_gesture = {int(g): torch.nonzero(clip_gestures == g).flatten() for g in clip_gestures.unique()}
         self.base = figure_base(clips, self.mask)
@@ -157,9 +158,9 @@ def figure_base(clips: torch.Tensor, mask: torch.Tensor) -> tuple[float, float]:
     the table in that column (the figure stands behind the table edge)."""
     motion = clips[:, :GESTURE_STEPS].float().std(dim=1).mean(dim=0) * mask  # (H, W)
     weight = (motion > MOTION_GREY).float() * motion
-    if weight.sum() <= 0:  # no motion: the screen's middle
+    if weight.sum() <= 0:  # no motion: the screen's middle (the image's, if no screen is seen)
         cols = torch.nonzero(mask.any(dim=0)).flatten().float()
-        cx = float(cols.mean())
+        cx = float(cols.mean()) if len(cols) else (mask.shape[1] - 1) / 2
     else:
         cx = float((weight.sum(dim=0) * torch.arange(mask.shape[1])).sum() / weight.sum())
     cy = float(mask[:, round(cx)].sum())  # rows above the table edge in that column

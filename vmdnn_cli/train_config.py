@@ -66,6 +66,13 @@ class TrainConfig:
     """Weight of the neck channels' KL at the attend and observe steps (55-65), where the head must
     turn to the target before the tutor's images give it away; 1 is the paper's eq. 5 (see
     docs/training.md)."""
+    gesture_loss: float = 0.0
+    """Weight of pretraining (a)'s objective kept on during end-to-end training: V_F, V_S and PFC's
+    kernel (without recurrence) with a softmax head tell the gesture of a gesture phase drawn from
+    the screen donors (the pretrain clips and the trials' own, re-timed and re-lit like the trials;
+    `training.train`), cross-entropy summed over its 50 steps, added to each batch's loss times
+    this weight. Needs the pretrain gesture clips like `swap` (not in the paper, see
+    docs/training.md; 0: off)."""
     ema: float = 0.0
     """Decay (per update) of an exponential moving average of the weights, written as the run's
     model (the trained weights are kept beside it for resuming); 0.999 averages over about the last
@@ -95,6 +102,8 @@ class TrainConfig:
         for name in ("augment", "jitter", "swap"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
+        if self.gesture_loss < 0:
+            raise VMDNNError(f"train config: gesture_loss must be >= 0, got {self.gesture_loss}")
         if not 0 <= self.ema < 1:
             raise VMDNNError(f"train config: ema must be in 0..1 (below 1), got {self.ema}")
         if not 0 <= self.stretch <= 0.5:

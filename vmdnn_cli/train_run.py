@@ -194,6 +194,7 @@ def prepare_training(
     swap: float | None = None,
     stretch: float | None = None,
     ema: float | None = None,
+    gesture_loss: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -216,7 +217,7 @@ def prepare_training(
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
                      ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch),
-                     ("ema", ema))
+                     ("ema", ema), ("gesture_loss", gesture_loss))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -263,14 +264,21 @@ def prepare_training(
     if cfg.stretch > 0 and stretch is None and not _holds(clips_folder, "gesture"):
         notes.append(f"screen stretch off: no pretrain gesture clips in {clips_folder}")
         cfg = replace(cfg, stretch=0.0)
-    if cfg.swap > 0 or cfg.stretch > 0:
-        screens, note = screen_donors(trials, rehearsal, clips_folder, "--swap" if cfg.swap > 0 else "--stretch")
+    if cfg.gesture_loss > 0 and gesture_loss is None and not _holds(clips_folder, "gesture"):
+        notes.append(f"gesture loss off: no pretrain gesture clips in {clips_folder}")
+        cfg = replace(cfg, gesture_loss=0.0)
+    if cfg.swap > 0 or cfg.stretch > 0 or cfg.gesture_loss > 0:
+        option = "--swap" if cfg.swap > 0 else "--stretch" if cfg.stretch > 0 else "--gesture-loss"
+        screens, note = screen_donors(trials, rehearsal, clips_folder, option)
         if cfg.swap > 0:
             notes.append(note + f", pasted over a drawn trial's screen with chance {cfg.swap:g}")
         if cfg.stretch > 0:
             notes.append(f"screen stretch: each drawn trial's screen picture {1 - cfg.stretch:g}-{1 + cfg.stretch:g} "
                          f"times as wide and, apart, as high, about the figure's base (column {screens.base[0]:.1f}, "
                          f"row {screens.base[1]:.0f})")  # fmt: skip
+        if cfg.gesture_loss > 0:
+            notes.append(f"gesture loss {cfg.gesture_loss:g}: pretraining's gesture reading (V_F, V_S, PFC's kernel, a head) "
+                         f"trained on beside, on the {len(screens.clips)} gesture phases of the trials and clips")  # fmt: skip
     alternates = None
     if perturbed is None:  # the robustness data beside the trials and the run's own on-policy trials
         base = Path(data)
@@ -389,6 +397,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["swap"] = train_cfg.get("swap", 0.0)
     options["stretch"] = train_cfg.get("stretch", 0.0)
     options["ema"] = train_cfg.get("ema", 0.0)
+    options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
     folder = json.loads(fit.read_text()).get("rehearse") if fit.exists() else None
     options["rehearse"] = folder or "none"
     return options

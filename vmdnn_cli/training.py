@@ -9,7 +9,9 @@ per batch as x / 127.5 - 1), `targets` the teaching softmax (N, T, 11, 10) (`enc
 softmax || output) summed over steps and groups, averaged over the trials of a batch.
 
 `out_dir` receives `model.pt` (a plain dict: model, optimizer, config, train_config, condition,
-epoch, loss; written to a temporary file and renamed), `config.json`, and `log.jsonl` (one line per
+epoch, loss; written to a temporary file and renamed; with `TrainConfig.ema` "model" is the
+weights' moving average and "train_model" the trained weights, which a resumed run goes on from),
+`config.json`, and `log.jsonl` (one line per
 epoch: epoch, loss, open-loop median errors of the joints in degrees and of grasp / foveation in
 levels, seconds). A run finds its own checkpoint and resumes; a non-finite loss stops it with a
 VMDNNError and leaves the last good checkpoint. Nothing is printed: progress goes to `on_epoch`.
@@ -316,7 +318,13 @@ def _fit(
             )
         model.load_state_dict(ckpt.get("train_model", ckpt["model"]))  # the trained, not the averaged
         load_extra(ckpt)
-        optimizer.load_state_dict(ckpt["optimizer"])
+        try:
+            optimizer.load_state_dict(ckpt["optimizer"])
+        except ValueError:  # another set of trained parameters (e.g. --gesture-loss on / off)
+            raise VMDNNError(
+                f"{ckpt_path}: written with other trained parameters than this recipe's "
+                "(--gesture-loss on / off); use another --out"
+            ) from None
         for group in optimizer.param_groups:  # this run's decay wins over the stored one
             group["weight_decay"] = cfg.weight_decay if group["name"] == "kernels_and_weights" else 0.0
         start = resumed_from = int(ckpt["epoch"])
@@ -434,6 +442,22 @@ def train(
 
     weight = loss_weight(cfg, images.shape[1])
     weight = None if weight is None else weight.to(device)
+    reader = None  # pretraining (a)'s gesture classifier, kept on (cfg.gesture_loss)
+    if cfg.gesture_loss > 0:
+        if screens is None:
+            raise VMDNNError("gesture_loss needs the screen donors (the pretrain gesture clips)")
+        reader = GestureClassifier(model).to(device)
+        gesture_phases, gesture_ids = screens.clips, screens.clip_gestures
+
+    def gesture_loss(n: int, g: torch.Generator) -> tuple[torch.Tensor, dict]:
+        """Cross-entropy of the gesture read from n gesture phases drawn from the donors, summed
+        over their steps, averaged over the n (pretraining's objective, `pretrain_vision`)."""
+        rows = torch.randint(0, gesture_phases.shape[0], (n,), generator=g)
+        logits = reader(jitter(gesture_phases[rows], cfg.jitter, g).to(device))  # (n, 50, 4)
+        y = gesture_ids[rows].to(device)
+        T = logits.shape[1]
+        ce = F.cross_entropy(logits.reshape(n * T, -1), y.repeat_interleave(T), reduction="sum") / n
+        return ce, {"gesture_ce": ce.detach().cpu().view(1), "gesture_ok": (logits[:, -1].argmax(-1) == y).cpu()}
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
         g = _draw_generator(cfg, idx, epoch)
@@ -448,14 +472,22 @@ def train(
         with torch.no_grad():  # open-loop errors of the decoded outputs
             err = (decode(log_probs.exp()) - decode(y)).abs()  # (B, T, 11)
         errors = {"joint": err[..., :N_JOINTS], "grasp": err[..., GRASP], "foveation": err[..., FOVEATION]}
-        return kl_loss(log_probs, y, weight), {k: v.cpu() for k, v in errors.items()}
+        loss, part = kl_loss(log_probs, y, weight), {k: v.cpu() for k, v in errors.items()}
+        if reader is not None:
+            ce, extra = gesture_loss(len(idx), g)
+            loss, part = loss + cfg.gesture_loss * ce, {**part, **extra}
+        return loss, part
 
     def epoch_metrics(parts: list[dict]) -> dict:
-        return {
+        metrics = {
             "joint_err_deg": _median([p["joint"] for p in parts]),
             "grasp_err": _median([p["grasp"] for p in parts]),
             "foveation_err": _median([p["foveation"] for p in parts]),
         }
+        if reader is not None:  # the gesture reading: its loss and its accuracy at the phase's last step
+            metrics["gesture_ce"] = torch.cat([p["gesture_ce"] for p in parts]).mean().item()
+            metrics["gesture_acc"] = torch.cat([p["gesture_ok"] for p in parts]).float().mean().item()
+        return metrics
 
     frozen = FROZEN_PREFIXES if cfg.freeze_vision else ()
     for name, p in model.named_parameters():  # no gradient below PFC when frozen: backward stops there
@@ -463,7 +495,8 @@ def train(
     return _fit(
         net=model,
         model=model,
-        named_params=[(n, p) for n, p in model.named_parameters() if p.requires_grad],
+        named_params=[(n, p) for n, p in model.named_parameters() if p.requires_grad]
+        + ([] if reader is None else [(f"gesture_head.{n}", p) for n, p in reader.head.named_parameters()]),
         n_trials=images.shape[0],
         batch_loss=batch_loss,
         epoch_metrics=epoch_metrics,
@@ -471,8 +504,8 @@ def train(
         out_dir=out_dir,
         ckpt_name=CHECKPOINT,
         log_name=LOG,
-        extra=lambda: {"kind": "vmdnn"},
-        load_extra=lambda ckpt: None,
+        extra=lambda: {"kind": "vmdnn", **({} if reader is None else {"gesture_head": reader.head.state_dict()})},
+        load_extra=lambda ckpt: None if reader is None else reader.head.load_state_dict(ckpt["gesture_head"]),
         resume=resume,
         on_epoch=on_epoch,
     )

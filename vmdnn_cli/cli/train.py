@@ -150,6 +150,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        gesture_loss: Annotated[
+            float | None,
+            typer.Option(
+                help="Weight of pretraining's gesture-reading loss kept on beside the trials' "
+                "(the gesture phases of the trials and the pretrain clips; default: the recipe's, 0 = off).",
+                show_default=False,
+            ),
+        ] = None,
         ema: Annotated[
             float | None,
             typer.Option(
@@ -198,6 +206,7 @@ def register(app: typer.Typer) -> None:
                 swap=swap,
                 stretch=stretch,
                 ema=ema,
+                gesture_loss=gesture_loss,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
             )
