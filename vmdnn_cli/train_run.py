@@ -258,17 +258,19 @@ def prepare_training(
         notes.append(f"weight average: model.pt holds the weights' moving average (decay {cfg.ema:g} an update)")
     screens = None
     clips_folder = Path(data).with_name(PRETRAIN_SPLIT)
-    if cfg.swap > 0 and swap is None and not _holds(clips_folder, "gesture"):
-        notes.append(f"screen swap off: no pretrain gesture clips in {clips_folder} (`vmdnn collect --split pretrain`)")
-        cfg = replace(cfg, swap=0.0)  # the recipe's default needs the clips; an explicit --swap does
-    if cfg.stretch > 0 and stretch is None and not _holds(clips_folder, "gesture"):
-        notes.append(f"screen stretch off: no pretrain gesture clips in {clips_folder}")
-        cfg = replace(cfg, stretch=0.0)
-    if cfg.gesture_loss > 0 and gesture_loss is None and not _holds(clips_folder, "gesture"):
-        notes.append(f"gesture loss off: no pretrain gesture clips in {clips_folder}")
-        cfg = replace(cfg, gesture_loss=0.0)
-    if cfg.swap > 0 or cfg.stretch > 0 or cfg.gesture_loss > 0:
-        option = "--swap" if cfg.swap > 0 else "--stretch" if cfg.stretch > 0 else "--gesture-loss"
+    # the settings that need the pretrain gesture clips: a recipe's default turns itself off without
+    # them (with a note), an explicit option is refused by screen_donors
+    needs_clips = (("swap", swap, "screen swap"), ("stretch", stretch, "screen stretch"),
+                   ("gesture_loss", gesture_loss, "gesture loss"))  # fmt: skip
+    has_clips = _holds(clips_folder, "gesture")
+    for name, given, label in needs_clips:
+        if getattr(cfg, name) > 0 and given is None and not has_clips:
+            hint = " (`vmdnn collect --split pretrain`)" if name == "swap" else ""
+            notes.append(f"{label} off: no pretrain gesture clips in {clips_folder}{hint}")
+            cfg = replace(cfg, **{name: 0.0})
+    wanted = [name for name, _, _ in needs_clips if getattr(cfg, name) > 0]
+    if wanted:
+        option = "--" + wanted[0].replace("_", "-")
         screens, note = screen_donors(trials, rehearsal, clips_folder, option)
         if cfg.swap > 0:
             notes.append(note + f", pasted over a drawn trial's screen with chance {cfg.swap:g}")

@@ -249,19 +249,21 @@ class WeightAverage:
         self.updates = 0
         if ema <= 0:
             return
-        source = ckpt["model"] if ckpt is not None and "train_model" in ckpt else model.state_dict()
-        state = model.state_dict()
-        self.avg = {k: source[k].detach().to(v.device).clone() for k, v in state.items() if v.is_floating_point()}
-        self.updates = int(ckpt.get("ema_updates", 0)) if ckpt is not None and "train_model" in ckpt else 0
+        averaged = ckpt is not None and "train_model" in ckpt  # a checkpoint that holds an average
+        source = ckpt["model"] if averaged else model.state_dict()
+        state = model.state_dict()  # tensors the optimizer updates in place: read once, kept
+        keys = [k for k, v in state.items() if v.is_floating_point()]
+        self.avg = {k: source[k].detach().to(state[k].device).clone() for k in keys}
+        self._live = [state[k] for k in keys]
+        self._avg = [self.avg[k] for k in keys]
+        self.updates = int(ckpt.get("ema_updates", 0)) if averaged else 0
 
     @torch.no_grad()
     def update(self) -> None:
         if self.ema <= 0:
             return
         decay = min(self.ema, (1 + self.updates) / (10 + self.updates))
-        state = self.model.state_dict()
-        keys = list(self.avg)
-        torch._foreach_lerp_([self.avg[k] for k in keys], [state[k].detach() for k in keys], 1.0 - decay)
+        torch._foreach_lerp_(self._avg, self._live, 1.0 - decay)
         self.updates += 1
 
     def averaged_state(self) -> dict:
