@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 
 from vmdnn_cli.cli import app
 from vmdnn_cli.collect import CollectConfig, collect
+from vmdnn_cli import robot
 from vmdnn_cli.trial_log import read_trial
 
 runner = CliRunner()
@@ -37,6 +38,7 @@ def test_same_seed_same_content(tmp_path):
     np.testing.assert_array_equal(ta.images, tb.images)
     np.testing.assert_array_equal(ta.commands, tb.commands)
     assert ta.spec == tb.spec
+    assert ta.info["hand_spread_m"] == robot.SPREAD  # the hand it was recorded with (train_run.hand_notes)
 
 
 def test_pretrain_gesture_clips_are_50_steps(tmp_path):

@@ -162,3 +162,25 @@ def test_unequal_lengths(tmp_path):
     write_trial(tmp_path / "trial_0002.mcap", make_trial("trial", 2, steps=100))
     with pytest.raises(VMDNNError, match=r"unequal length \(100 steps: trial_0002; 120 steps: trial_0000"):
         load_trials(tmp_path)
+
+
+def test_collected_hand_and_the_note_for_another_hand(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from vmdnn_cli import robot
+    from vmdnn_cli.dataset import collected_hand
+    from vmdnn_cli.train_run import hand_notes
+
+    old, new, empty = tmp_path / "old", tmp_path / "new", tmp_path / "empty"
+    write_folder(old, n=1)  # no hand recorded: written before the hand was, the first hand
+    new.mkdir()
+    write_trial(new / "trial_0000.mcap", replace(make_trial(), info={"hand_spread_m": 0.01}))
+    empty.mkdir()
+    assert collected_hand(old) == 0.0
+    assert collected_hand(new) == 0.01
+    assert collected_hand(empty) is None
+    monkeypatch.setattr(robot, "SPREAD", 0.01)
+    notes = hand_notes([old, new, empty])
+    assert len(notes) == 1 and str(old) in notes[0] and "spread 0.0 cm a side, the scene's 1.0 cm" in notes[0]
+    monkeypatch.setattr(robot, "SPREAD", 0.0)
+    assert len(hand_notes([old, new])) == 1 and str(new) in hand_notes([old, new])[0]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vmdnn_cli import robot
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.judge import judge
 from vmdnn_cli.perturb import Perturbation, draw_perturbation
@@ -94,7 +95,7 @@ def run_tutor_trial(
         tutor_success=bool(success),
         step_seconds=env.cfg.step_seconds,
         info={"source": "tutor" if perturbation is None else "tutor-perturbed", "judge": verdict,
-              "plan": plan_info, "plan_feasible": bool(feasible),
+              "plan": plan_info, "plan_feasible": bool(feasible), "hand_spread_m": robot.SPREAD,
               **({} if perturbation is None else {"perturbation": perturbation.to_dict()})},
     )  # fmt: skip
 

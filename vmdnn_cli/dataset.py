@@ -234,6 +234,15 @@ def load_trials(
     )
 
 
+def collected_hand(folder: str | Path) -> float | None:
+    """The hand (`robot.SPREAD`, m) the first trial file in `folder` was recorded with: 0.0 for the
+    files written before the hand was recorded (the first hand), None without files."""
+    first = next(iter(sorted(Path(folder).glob("*.mcap"))), None)
+    if first is None:
+        return None
+    return float(read_spec(first)[1].get("info", {}).get("hand_spread_m", 0.0))
+
+
 def load_gesture_clips(folder: str | Path, cache: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     """The gesture clips of a pretrain folder: (clips uint8 (N, T, 48, 64), labels int64 (N,)).
 

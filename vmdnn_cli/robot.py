@@ -42,7 +42,8 @@ VOXEL = 0.008  # metres: vertex-clustering cell for decimation (arm and hand)
 COARSE_VOXEL = {"root_link": 0.04, "torso_1": 0.04, "torso_2": 0.04, "chest": 0.03, "head": 0.03,
                 "neck_1": 0.03, "neck_2": 0.03, "r_upper_arm": 0.014, "r_shoulder_2": 0.012}  # fmt: skip
 
-# Hand joints added to r_hand (iCub's 9 hand motors, one synergy): name -> closed angle (rad).
+# Hand joints added to r_hand (iCub's 9 hand motors, one synergy): name -> closed angle (rad), for
+# the first hand (SPREAD 0); `closed_angles()` gives them for the hand as built.
 HAND_JOINTS = {
     "r_hand_finger": 0.0,  # adduction (kept open)
     "r_thumb_oppose": 0.0,  # thumb already opposes in this hand
@@ -56,10 +57,30 @@ HAND_JOINTS = {
 }
 
 
+def closed_angles() -> dict[str, float]:
+    """Closed angles for the hand as built: a wider hand (SPREAD > 0) swings its proximal joints
+    further, so that each pad travels SPREAD more (and the pinky as far past the others' pads)."""
+    if SPREAD == 0.0:
+        return dict(HAND_JOINTS)
+    # the same squeeze past a centred 2.8 cm box as the first hand: travel = slack + overshoot
+    first = math.sin(HAND_JOINTS["r_index_proximal"]) * PROX_L
+    swing = math.asin(min(1.0, (first + SPREAD) / PROX_L))
+    extra = swing - HAND_JOINTS["r_index_proximal"]
+    out = {}
+    for name, closed in HAND_JOINTS.items():
+        if name.endswith("proximal") or name == "r_pinky":
+            out[name] = closed + extra
+        elif name.endswith("distal"):
+            out[name] = closed - extra
+        else:
+            out[name] = closed
+    return out
+
+
 def grasp_synergy(level: float) -> dict[str, float]:
     """Hand joint angles (rad) for a grasp level 1 (open) .. 10 (closed)."""
     s = float(np.clip((level - 1.0) / 9.0, 0.0, 1.0))
-    return {name: s * closed for name, closed in HAND_JOINTS.items()}
+    return {name: s * closed for name, closed in closed_angles().items()}
 
 
 def cache_dir() -> Path:
@@ -145,7 +166,15 @@ PALM_IN_HAND = ((-0.0577, -0.0056, 0.0137), (-math.pi / 2, -0.2618, math.pi))  #
 FINGER_W = 0.012  # finger width / thickness (m)
 PROX_L, DIST_L = 0.035, 0.03  # finger segment lengths (m)
 FINGER_ROOT = 0.02  # x of the finger roots on the palm (m)
-GAP = 0.064  # distance between finger and thumb axes when open (m)
+GAP = 0.064  # distance between finger and thumb axes when open, before SPREAD (m)
+# The hand opens SPREAD wider on each side than GAP: the fingers (with the palm) sit SPREAD below
+# the palm frame's plane and the thumb SPREAD above GAP, so the grasp point between the pads
+# (GRASP_POINT) does not move. 0 is the first hand, whose pads cleared a 2.8 cm box by 1.2 cm a side:
+# the network's closed-loop misses at the right object were the descending fingers landing on the
+# box at 2-3 cm off (docs/evaluation.md, item 17). 1 cm more a side (pads 7.2 cm apart open)
+# forgives 4 deg of arm error in 85 % of the tutor's trials instead of 62.5 %
+# (`python bench/grasp_slack.py`); 1.3 and 1.8 cm toppled tall boxes while closing.
+SPREAD = 0.010
 FINGER_Y = {"index": 0.015, "middle": 0.0, "pinky": -0.015}
 
 
@@ -159,13 +188,13 @@ def _fixed(robot: ET.Element, name: str, parent: str, child: str, xyz, rpy=(0, 0
 def _add_hand(robot: ET.Element) -> None:
     """Palm, three fingers and an opposing thumb under r_hand (9 joints, see HAND_JOINTS)."""
     xyz, rpy = PALM_IN_HAND
-    w = FINGER_W
-    robot.append(_box_link("r_palm", (0.065, 0.05, 0.016), (-0.01, 0, -0.008), rgba="0.8 0.8 0.8 1", mass=0.05))
+    w, d = FINGER_W, SPREAD
+    robot.append(_box_link("r_palm", (0.065, 0.05, 0.016), (-0.01, 0, -0.008 - d), rgba="0.8 0.8 0.8 1", mass=0.05))
     _fixed(robot, "r_palm_fixed", "r_hand", "r_palm", xyz, rpy)
     for name, y0 in FINGER_Y.items():
         prox = "r_pinky" if name == "pinky" else f"r_{name}_proximal"
         robot.append(_box_link(f"r_{name}_1", (PROX_L, w, w), (PROX_L / 2, 0, 0)))
-        robot.append(_joint(prox, "r_palm", f"r_{name}_1", (FINGER_ROOT, y0, 0.0), (0, 0, 0), (0, -1, 0), -0.2, 1.6))
+        robot.append(_joint(prox, "r_palm", f"r_{name}_1", (FINGER_ROOT, y0, -d), (0, 0, 0), (0, -1, 0), -0.2, 1.6))
         robot.append(_box_link(f"r_{name}_2", (DIST_L, w, w), (DIST_L / 2, 0, 0)))
         if name == "pinky":  # iCub drives ring and little finger with one motor: distal is rigid
             _fixed(robot, "r_pinky_distal_fixed", f"r_{name}_1", f"r_{name}_2", (PROX_L, 0, 0))
@@ -175,10 +204,10 @@ def _add_hand(robot: ET.Element) -> None:
                        (0, -1, 0), -1.6, 1.6)
             )  # fmt: skip
     # thenar post: abduction (r_hand_finger) and opposition joints, then the thumb phalanges.
-    robot.append(_box_link("r_thumb_0", (0.03, 0.02, GAP - 0.012), (0.0, 0, GAP / 2), mass=0.01))
+    robot.append(_box_link("r_thumb_0", (0.03, 0.02, GAP + 2 * d - 0.012), (0.0, 0, GAP / 2), mass=0.01))
     robot.append(_joint("r_hand_finger", "r_palm", "r_thumb_0", (-0.005, 0.0, 0.0), (0, 0, 0), (1, 0, 0), -0.3, 0.3))
     robot.append(_box_link("r_thumb_a", (0.004, 0.004, 0.004), (0, 0, 0), mass=0.001))
-    robot.append(_joint("r_thumb_oppose", "r_thumb_0", "r_thumb_a", (FINGER_ROOT, 0, GAP), (0, 0, 0), (0, 0, 1), -0.5, 0.5))
+    robot.append(_joint("r_thumb_oppose", "r_thumb_0", "r_thumb_a", (FINGER_ROOT, 0, GAP + d), (0, 0, 0), (0, 0, 1), -0.5, 0.5))
     robot.append(_box_link("r_thumb_1", (PROX_L, w * 1.5, w), (PROX_L / 2, 0, 0)))
     robot.append(_joint("r_thumb_proximal", "r_thumb_a", "r_thumb_1", (0, 0, 0), (0, 0, 0), (0, 1, 0), -0.2, 1.6))
     robot.append(_box_link("r_thumb_2", (DIST_L, w * 1.5, w), (DIST_L / 2, 0, 0)))
@@ -261,7 +290,7 @@ def derive_urdf(out_dir: Path | None = None, full_meshes: bool = False) -> Path:
     shipped ~110k-triangle meshes instead of the decimated ones, for benchmarks)."""
     src = source_urdf()
     key = hashlib.sha1((DERIVE_VERSION + str(src.stat().st_size) + str(VOXEL) + str(sorted(COARSE_VOXEL.items()))
-                        + str(sorted(FIXED_POSTURE.items()))).encode()).hexdigest()[:10]
+                        + str(sorted(FIXED_POSTURE.items())) + (f"spread{SPREAD}" if SPREAD else "")).encode()).hexdigest()[:10]
     out_dir = Path(out_dir) if out_dir else cache_dir() / f"icub_{key}{'_full' if full_meshes else ''}"
     urdf = out_dir / "icub_upper_body.urdf"
     if urdf.exists():

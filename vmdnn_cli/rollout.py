@@ -35,7 +35,7 @@ from typing import Self
 import numpy as np
 import torch
 
-from vmdnn_cli import channels
+from vmdnn_cli import channels, robot
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.judge import Verdict, judge
@@ -160,6 +160,7 @@ def rollout_batch(
                 step_seconds=envs[b].cfg.step_seconds,
                 info={
                     "source": "network",
+                    "hand_spread_m": robot.SPREAD,
                     **(info or {}),
                     "occluded_from": occlude_from,
                     "judge": v.to_dict(),

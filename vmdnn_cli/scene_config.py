@@ -58,7 +58,7 @@ class SceneConfig:
     table_gray: float = 0.8
     # motors
     arm_force: float = 40.0  # N m per arm/neck joint
-    hand_force: float = 5.0  # N m per finger joint
+    hand_force: float = 1.5  # N m per finger joint (5 with the wider hand knocked tall boxes over)
     position_gain: float = 0.3
 
     @property

@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from vmdnn_cli import robot
 from vmdnn_cli.augment import ScreenDonors
 from vmdnn_cli.channels import CHANNELS, FOVEATION, GRASP, N_JOINTS
-from vmdnn_cli.dataset import TrialSet, load_trials
+from vmdnn_cli.dataset import TrialSet, collected_hand, load_trials
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, load_vision
@@ -299,6 +300,7 @@ def prepare_training(
         images = torch.cat([p[0][0] for p in parts])
         alternates = (images, torch.cat([p[0][1] for p in parts]))
         notes += [p[1] + f", each trial replaced by one with chance {cfg.augment:g}" for p in parts]
+    notes += hand_notes([Path(data), *([rehearsal.folder] if rehearsal else []), *perturbed])
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
         init_desc = f"resumed (epoch {start})"
@@ -348,6 +350,19 @@ def _holds(folder: str | Path, kind: str) -> bool:
 def rehearsal_kind(folder: str | Path) -> str:
     """The trials a rehearsal folder holds: "cued" (the cued split) if it has any, else "grasp"."""
     return "cued" if _holds(folder, "cued") else "grasp"
+
+
+def hand_notes(folders: list[Path]) -> list[str]:
+    """A note for each data folder recorded with another hand than the scene's (robot.SPREAD): its
+    images show other fingers and its grasps were judged with them."""
+    notes = []
+    for folder in folders:
+        hand = collected_hand(folder)
+        if hand is not None and abs(hand - robot.SPREAD) > 1e-9:
+            notes.append(f"note: {folder} was recorded with another hand (spread {hand * 100:.1f} cm a side, the "
+                         f"scene's {robot.SPREAD * 100:.1f} cm; 0 is the first hand): recollect it with "
+                         "`vmdnn collect` to train for the scene that `vmdnn eval` uses")  # fmt: skip
+    return notes
 
 
 def load_alternates(

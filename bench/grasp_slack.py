@@ -1,0 +1,73 @@
+"""How much arm error a grasp forgives: the tutor's recorded TR plans executed with the arm off.
+
+    python bench/grasp_slack.py [--spread 0.013] [--data data/tr] [--trials 48] [--offsets 0 2 3 4 5]
+
+Each trial's plan is executed in the scene with a constant offset added to the seven arm joints
+from the start of the reach (step 66, ramped in over 10 steps): every joint drawn uniformly in
+±m degrees, the same draws for every hand. Success is the judge's. Run once with the hand as built
+(`robot.SPREAD`) and once with `--spread S` (the fingers and thumb S metres further apart a side),
+it shows how much of the closed-loop misses a wider hand would forgive (docs/evaluation.md,
+item 17). Prints a table and writes `bench/grasp_slack.json` (or `--out`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--spread", type=float, nargs="+", default=None, help="hands to compare (m a side)")
+    # (the scene's finger force applies to every hand compared in one run)
+    ap.add_argument("--hand-force", type=float, default=None, help="N m per finger joint (default: SceneConfig's)")
+    ap.add_argument("--data", type=Path, default=Path("data/tr"))
+    ap.add_argument("--trials", type=int, default=48)
+    ap.add_argument("--offsets", type=float, nargs="+", default=[0.0, 2.0, 3.0, 4.0, 5.0])
+    ap.add_argument("--out", type=Path, default=Path("bench/grasp_slack.json"))
+    a = ap.parse_args()
+    from vmdnn_cli import robot
+
+    spreads = a.spread if a.spread is not None else [robot.SPREAD]
+    from vmdnn_cli.channels import ARM_JOINTS
+    from vmdnn_cli.dataset import load_trials
+
+    ts = load_trials(a.data)
+    idx = list(range(min(a.trials, len(ts.specs))))
+    rng = np.random.default_rng(0)
+    dirs = rng.uniform(-1.0, 1.0, (len(idx), len(ARM_JOINTS)))
+    ramp = np.clip((np.arange(120) - 65 + 1) / 10.0, 0.0, 1.0)[:, None]  # 0 before step 66, 1 from 75
+    out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hands": {}}
+    for spread in spreads:
+        robot.SPREAD = spread  # before any scene derives the URDF (the cache key includes it)
+        from vmdnn_cli.judge import judge
+        from vmdnn_cli.scene import VMDNNScene
+        from vmdnn_cli.scene_config import SceneConfig
+
+        cfg = SceneConfig() if a.hand_force is None else SceneConfig(hand_force=a.hand_force)
+        env = VMDNNScene(cfg)
+        t0 = time.perf_counter()
+        rates = []
+        for m in a.offsets:
+            ok = 0
+            for k, i in enumerate(idx):
+                cmds = ts.commands[i].numpy().astype(np.float64).copy()
+                cmds[:, : len(ARM_JOINTS)] += ramp * dirs[k] * m
+                env.reset(options={"spec": ts.specs[i]})
+                for c in cmds:
+                    env.step(c)
+                ok += judge(env).success
+            rates.append(100.0 * ok / len(idx))
+            print(f"spread {spread * 100:.1f} cm, arm off by up to {m:.1f} deg: {rates[-1]:.1f} % of {len(idx)}", flush=True)
+        env.close()
+        out["hands"][str(spread)] = {"success_pct": rates, "seconds": round(time.perf_counter() - t0, 1)}
+    a.out.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
