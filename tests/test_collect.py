@@ -7,9 +7,9 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from typer.testing import CliRunner
 
+from vmdnn_cli import robot
 from vmdnn_cli.cli import app
 from vmdnn_cli.collect import CollectConfig, collect
-from vmdnn_cli import robot
 from vmdnn_cli.trial_log import read_trial
 
 runner = CliRunner()

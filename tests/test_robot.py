@@ -4,9 +4,8 @@ import math
 
 import numpy as np
 
-from vmdnn_cli import channels
+from vmdnn_cli import channels, robot
 from vmdnn_cli.bullet import p
-from vmdnn_cli import robot
 from vmdnn_cli.robot import GRASP_POINT, HAND_JOINTS, closed_angles, decimate, derive_urdf, grasp_synergy
 
 
