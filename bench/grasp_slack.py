@@ -31,10 +31,13 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("bench/grasp_slack.json"))
     a = ap.parse_args()
     from vmdnn_cli import robot
-
-    spreads = a.spread if a.spread is not None else [robot.SPREAD]
     from vmdnn_cli.channels import ARM_JOINTS
     from vmdnn_cli.dataset import load_trials
+    from vmdnn_cli.judge import judge
+    from vmdnn_cli.scene import VMDNNScene
+    from vmdnn_cli.scene_config import SceneConfig
+
+    spreads = a.spread if a.spread is not None else [robot.SPREAD]
 
     ts = load_trials(a.data)
     idx = list(range(min(a.trials, len(ts.specs))))
@@ -43,11 +46,7 @@ def main() -> None:
     ramp = np.clip((np.arange(120) - 65 + 1) / 10.0, 0.0, 1.0)[:, None]  # 0 before step 66, 1 from 75
     out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hands": {}}
     for spread in spreads:
-        robot.SPREAD = spread  # before any scene derives the URDF (the cache key includes it)
-        from vmdnn_cli.judge import judge
-        from vmdnn_cli.scene import VMDNNScene
-        from vmdnn_cli.scene_config import SceneConfig
-
+        robot.SPREAD = spread  # before the scene derives the URDF (the cache key includes it)
         cfg = SceneConfig() if a.hand_force is None else SceneConfig(hand_force=a.hand_force)
         env = VMDNNScene(cfg)
         t0 = time.perf_counter()
@@ -55,7 +54,7 @@ def main() -> None:
         for m in a.offsets:
             ok = 0
             for k, i in enumerate(idx):
-                cmds = ts.commands[i].numpy().astype(np.float64).copy()
+                cmds = ts.commands[i].numpy().astype(np.float64)
                 cmds[:, : len(ARM_JOINTS)] += ramp * dirs[k] * m
                 env.reset(options={"spec": ts.specs[i]})
                 for c in cmds:

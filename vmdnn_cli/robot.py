@@ -16,6 +16,7 @@ The result is cached under `$VMDNN_CACHE` (default `~/.cache/vmdnn`), keyed by a
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import os
@@ -60,27 +61,31 @@ HAND_JOINTS = {
 def closed_angles() -> dict[str, float]:
     """Closed angles for the hand as built: a wider hand (SPREAD > 0) swings its proximal joints
     further, so that each pad travels SPREAD more (and the pinky as far past the others' pads)."""
-    if SPREAD == 0.0:
-        return dict(HAND_JOINTS)
+    return dict(_closed_for(SPREAD))
+
+
+@functools.lru_cache(maxsize=4)
+def _closed_for(spread: float) -> tuple[tuple[str, float], ...]:
+    """closed_angles() for one spread, computed once (grasp_synergy runs every scene step)."""
+    if spread == 0.0:
+        return tuple(HAND_JOINTS.items())
     # the same squeeze past a centred 2.8 cm box as the first hand: travel = slack + overshoot
     first = math.sin(HAND_JOINTS["r_index_proximal"]) * PROX_L
-    swing = math.asin(min(1.0, (first + SPREAD) / PROX_L))
-    extra = swing - HAND_JOINTS["r_index_proximal"]
-    out = {}
+    extra = math.asin(min(1.0, (first + spread) / PROX_L)) - HAND_JOINTS["r_index_proximal"]
+    out = []
     for name, closed in HAND_JOINTS.items():
         if name.endswith("proximal") or name == "r_pinky":
-            out[name] = closed + extra
+            closed += extra
         elif name.endswith("distal"):
-            out[name] = closed - extra
-        else:
-            out[name] = closed
-    return out
+            closed -= extra
+        out.append((name, closed))
+    return tuple(out)
 
 
 def grasp_synergy(level: float) -> dict[str, float]:
     """Hand joint angles (rad) for a grasp level 1 (open) .. 10 (closed)."""
     s = float(np.clip((level - 1.0) / 9.0, 0.0, 1.0))
-    return {name: s * closed for name, closed in closed_angles().items()}
+    return {name: s * closed for name, closed in _closed_for(SPREAD)}
 
 
 def cache_dir() -> Path:
