@@ -1,13 +1,15 @@
 """How much arm error a grasp forgives: the tutor's recorded TR plans executed with the arm off.
 
-    python bench/grasp_slack.py [--spread 0.013] [--data data/tr] [--trials 48] [--offsets 0 2 3 4 5]
+    python bench/grasp_slack.py [--spread 0.013] [--hand-force F] [--hold-force H] [--lift-speed K]
+                                [--data data/tr] [--trials 48] [--offsets 0 2 3 4 5]
 
 Each trial's plan is executed in the scene with a constant offset added to the seven arm joints
 from the start of the reach (step 66, ramped in over 10 steps): every joint drawn uniformly in
 ±m degrees, the same draws for every hand. Success is the judge's. Run once with the hand as built
 (`robot.SPREAD`) and once with `--spread S` (the fingers and thumb S metres further apart a side),
 it shows how much of the closed-loop misses a wider hand would forgive (docs/evaluation.md,
-item 17). Prints a table and writes `bench/grasp_slack.json` (or `--out`).
+item 17). `--hold-force` squeezes harder once the hand has closed on a box, `--lift-speed K`
+plays the lift K times faster (the network lifts faster than the tutor, item 17). Prints a table and writes `bench/grasp_slack.json` (or `--out`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ def main() -> None:
     ap.add_argument("--spread", type=float, nargs="+", default=None, help="hands to compare (m a side)")
     # (the scene's finger force applies to every hand compared in one run)
     ap.add_argument("--hand-force", type=float, default=None, help="N m per finger joint (default: SceneConfig's)")
+    ap.add_argument("--hold-force", type=float, default=None, help="N m per finger joint once closed on a box (default: SceneConfig's)")
+    ap.add_argument("--lift-speed", type=float, default=1.0, help="the lift (steps 106-120) played this many times faster, then held")
     ap.add_argument("--data", type=Path, default=Path("data/tr"))
     ap.add_argument("--trials", type=int, default=48)
     ap.add_argument("--offsets", type=float, nargs="+", default=[0.0, 2.0, 3.0, 4.0, 5.0])
@@ -44,10 +48,13 @@ def main() -> None:
     rng = np.random.default_rng(0)
     dirs = rng.uniform(-1.0, 1.0, (len(idx), len(ARM_JOINTS)))
     ramp = np.clip((np.arange(120) - 65 + 1) / 10.0, 0.0, 1.0)[:, None]  # 0 before step 66, 1 from 75
-    out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hands": {}}
+    lift = np.minimum(105 + np.ceil((np.arange(106, 121) - 105) * a.lift_speed), 120).astype(int) - 1  # rows
+    out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hold_force": a.hold_force,
+           "lift_speed": a.lift_speed, "hands": {}}
     for spread in spreads:
         robot.SPREAD = spread  # before the scene derives the URDF (the cache key includes it)
-        cfg = SceneConfig() if a.hand_force is None else SceneConfig(hand_force=a.hand_force)
+        forces = {k: v for k, v in (("hand_force", a.hand_force), ("hold_force", a.hold_force)) if v is not None}
+        cfg = SceneConfig(**forces)
         env = VMDNNScene(cfg)
         t0 = time.perf_counter()
         rates = []
@@ -55,6 +62,7 @@ def main() -> None:
             ok = 0
             for k, i in enumerate(idx):
                 cmds = ts.commands[i].numpy().astype(np.float64)
+                cmds[105:] = cmds[lift]
                 cmds[:, : len(ARM_JOINTS)] += ramp * dirs[k] * m
                 env.reset(options={"spec": ts.specs[i]})
                 for c in cmds:

@@ -70,3 +70,38 @@ def test_foveation_makes_the_target_larger(scene):
     wide, narrow = _dark_pixels(scene, 1), _dark_pixels(scene, 10)
     assert narrow > 4 * wide > 0
     assert scene.fov(1) > scene.fov(5) > scene.fov(10)
+
+
+def test_the_hand_squeezes_with_hold_force_once_it_pinches_a_box(tutor):
+    """Soft close, firm hold: the fingers push with hand_force until the thumb and a finger both
+    touch the box, then with hold_force; the motors' torques show it (real physics)."""
+    from vmdnn_cli.bullet import p
+    from vmdnn_cli.judge import judge
+    from vmdnn_cli.scene import CLOSE_LEVEL, VMDNNScene
+    from vmdnn_cli.scene_config import SceneConfig
+    from vmdnn_cli.splits import make_split
+
+    spec = make_split("tr")[0]
+    plan = tutor.plan(spec)
+    peak, first_grip = {}, {}
+    for hold in (1.5, 4.0):
+        env = VMDNNScene(SceneConfig(hand_force=1.5, hold_force=hold))
+        env.reset(options={"spec": spec})
+        gripping, torques = [], []
+        for c in plan.commands:
+            env.step(c)
+            gripping.append(env.gripping)
+            states = p.getJointStates(env.robot, env.hand, physicsClientId=env.client)
+            torques.append(max(abs(s[3]) for s in states))
+        assert judge(env).success
+        env.close()
+        g = np.array(gripping)
+        if hold == 1.5:
+            assert not g.any()  # no hold force: the contacts are never asked for
+        else:
+            t = int(np.argmax(g))  # the first step it pinches: after the close began, held to the end
+            assert g.any() and plan.commands[t, channels.GRASP] >= CLOSE_LEVEL and g[t:].all()
+            assert not g[: int(np.argmax(plan.commands[:, channels.GRASP] >= CLOSE_LEVEL))].any()
+            first_grip[hold] = t
+        peak[hold] = max(torques[first_grip.get(4.0, 100) + 1 :])
+    assert peak[1.5] <= 1.5 + 1e-6 and peak[4.0] > 1.5 + 0.5, peak  # the squeeze goes past the soft close

@@ -34,6 +34,10 @@ from vmdnn_cli.spec import TrialSpec
 # head is pitched down and turned a little right so that the boxes on the table stay in view below
 # the gesture figure (docs/departures.md).
 HOME = np.array([-20.0, 80.0, 0.0, 20.0, 0.0, 0.0, 0.0, -19.0, -12.0, 1.0, 1.0])
+CLOSE_LEVEL = 5.5  # a grasp level at or above this closes the hand (the judge's "grasp" moment)
+HOLD_LEVEL = 9.0  # at or above this the hand has closed: a pinched box is held with hold_force
+# the joints that squeeze with hold_force; the pinky stays soft (pushing harder it levers the box out)
+SQUEEZE = tuple(n.startswith(("r_thumb", "r_index", "r_middle")) for n in HAND_JOINTS)
 
 
 def eye_tilt_matrix(tilt_deg: float) -> np.ndarray:
@@ -86,6 +90,8 @@ class VMDNNScene(gym.Env):
         self.palm_link = self.link_index["r_palm"]
         hand_names = ("r_hand", "r_palm") + tuple(n for n in self.link_index if n.startswith(("r_thumb", "r_index", "r_middle", "r_pinky")))
         self.hand_links = {self.link_index[n] for n in hand_names}
+        self.thumb_links = {self.link_index[n] for n in hand_names if n.startswith("r_thumb")}
+        self.finger_links = {self.link_index[n] for n in hand_names if n.startswith(("r_index", "r_middle", "r_pinky"))}
         for link in self.hand_links:
             p.changeDynamics(self.robot, link, lateralFriction=c.finger_friction, physicsClientId=cid)
         for j in self.arm_neck + self.hand:  # no default velocity motors
@@ -146,6 +152,7 @@ class VMDNNScene(gym.Env):
         self.fovea = float(HOME[channels.FOVEATION])
         self.grasp = float(HOME[channels.GRASP])
         self.grasp_nearest: int | None = None  # object nearest the palm when the grasp closed
+        self.gripping = False  # closed on a pinched object: thumb, index and middle push with hold_force
         if spec.gesture is not None:
             from vmdnn_cli.gestures import screen_frames
 
@@ -164,8 +171,9 @@ class VMDNNScene(gym.Env):
         self._apply(action)
         for _ in range(self.cfg.substeps):
             p.stepSimulation(physicsClientId=self.client)
-        if self.grasp_nearest is None and action[channels.GRASP] >= 5.5:
+        if self.grasp_nearest is None and action[channels.GRASP] >= CLOSE_LEVEL:
             self.grasp_nearest = self.nearest_object()
+        self._update_grip()
         self.t += 1
         self._update_screen()
         obs, info = self._observe()
@@ -187,11 +195,29 @@ class VMDNNScene(gym.Env):
         self.grasp = float(action[channels.GRASP])
         self.fovea = float(action[channels.FOVEATION])
         targets = grasp_synergy(self.grasp)
+        hold = self.gripping and self.grasp >= CLOSE_LEVEL
+        force = [c.hold_force if hold and squeeze else c.hand_force for squeeze in SQUEEZE]
         p.setJointMotorControlArray(
             self.robot, self.hand, p.POSITION_CONTROL, targetPositions=[targets[n] for n in HAND_JOINTS],
-            forces=[c.hand_force] * len(self.hand), positionGains=[c.position_gain] * len(self.hand),
+            forces=force, positionGains=[c.position_gain] * len(self.hand),
             physicsClientId=cid,
         )  # fmt: skip
+
+    def _update_grip(self) -> None:
+        """The hand closes softly (hand_force, so a tall box is not pushed over before the thumb
+        meets it); once the grasp level reaches HOLD_LEVEL with the thumb and a finger both
+        touching one object, thumb, index and middle squeeze with hold_force until the level drops
+        below CLOSE_LEVEL. Off (no contact queries) while hold_force == hand_force, the default:
+        measured, a harder hold loses boxes the soft one keeps (docs/scene.md)."""
+        if self.grasp < CLOSE_LEVEL:
+            self.gripping = False
+        elif not self.gripping and self.grasp >= HOLD_LEVEL and self.cfg.hold_force != self.cfg.hand_force:
+            self.gripping = any(self.pinches(i) for i in range(len(self.objects)))
+
+    def pinches(self, i: int) -> bool:
+        """Whether the thumb and a finger both touch object i."""
+        links = {pt[3] for pt in p.getContactPoints(self.robot, self.objects[i], physicsClientId=self.client)}
+        return bool(links & self.thumb_links) and bool(links & self.finger_links)
 
     def _update_screen(self) -> None:
         """The screen shows clip frame t during the gesture window, then holds the last one."""

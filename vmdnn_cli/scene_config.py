@@ -58,7 +58,8 @@ class SceneConfig:
     table_gray: float = 0.8
     # motors
     arm_force: float = 40.0  # N m per arm/neck joint
-    hand_force: float = 1.5  # N m per finger joint (5 with the wider hand knocked tall boxes over)
+    hand_force: float = 1.5  # N m per finger joint while closing (5 with the wider hand knocked tall boxes over)
+    hold_force: float = 1.5  # N m for thumb, index, middle once closed on a box (= hand_force: off, measured)
     position_gain: float = 0.3
 
     @property
