@@ -53,15 +53,27 @@ def main() -> None:
     env = envs[0]
 
     def replay(spec, commands):
-        """Per step: grasp centre in the target's frame (3), target's table position (2), grasp level."""
+        """Per step: grasp centre in the target's frame (3), target's table position (2), grasp level,
+        grasp centre's height, target's height (world, m)."""
         env.reset(options={"spec": spec})
         rows = []
         for c in commands:
             env.step(c)
             o, yaw = env.object_position(spec.target), np.radians(env.object_yaw(spec.target))
             to_box = np.array([[np.cos(yaw), np.sin(yaw), 0], [-np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
-            rows.append([*(to_box @ (env.grasp_centre() - o)), *o[:2], c[channels.GRASP]])
+            g = env.grasp_centre()
+            rows.append([*(to_box @ (g - o)), *o[:2], c[channels.GRASP], g[2], o[2]])
         return np.array(rows), judge(env)
+
+    def lift(rows, close):
+        """The grasp centre's rise since the close at step 114, and the first step the box had
+        slipped 1.5 cm down the hand since the close (None: it stayed, or the hand never closed)."""
+        if rows[close, 5] < 5.5:
+            return None, None
+        rise = rows[:, 6] - rows[close, 6]
+        slip = (rows[:, 6] - rows[:, 7]) - (rows[close, 6] - rows[close, 7])
+        lost = [t + 1 for t in range(close, len(rows)) if slip[t] > 0.015]
+        return round(float(rise[113] * 100), 2), (lost[0] if lost else None)
 
     out = []
     for i, r in zip(idx, results):
@@ -74,6 +86,9 @@ def main() -> None:
             "offset_cm": (net[close, :3] * 100).round(2).tolist(),
             "tutor_offset_cm": (tutor[close_tutor, :3] * 100).round(2).tolist(),
             "pushed_cm": round(float(np.linalg.norm(net[close, 3:5] - net[0, 3:5]) * 100), 2),
+            "grasp_level_106": round(float(net[105, 5]), 2), "tutor_grasp_level_106": round(float(tutor[105, 5]), 2),
+            "rise_cm_114": lift(net, close)[0], "tutor_rise_cm_114": lift(tutor, close_tutor)[0],
+            "slipped_step": lift(net, close)[1],
         })  # fmt: skip
     for e in envs:
         e.close()
@@ -85,16 +100,24 @@ def main() -> None:
                 "n": len(group),
                 "median_offset_from_tutor_cm_xyz": np.median(off, 0).round(2).tolist(),
                 "median_pushed_cm": float(np.median([o["pushed_cm"] for o in group])),
+                "median_rise_cm_114": float(np.median([o["rise_cm_114"] for o in group if o["rise_cm_114"] is not None] or [np.nan])),
+                "median_tutor_rise_cm_114": float(np.median([o["tutor_rise_cm_114"] for o in group])),
+                "median_grasp_level_106": float(np.median([o["grasp_level_106"] for o in group])),
+                "slipped": sum(o["slipped_step"] is not None for o in group),
             }
     agree = sum(o["success"] == o["replayed_success"] for o in out)
     print(f"{len(out)} side-gesture TR trials; the replays agree with the rollouts on {agree}")
     for name, s in summary.items():
         print(f"{name:9} {s['n']:3d}: grasp centre off the tutor's, across the box {s['median_offset_from_tutor_cm_xyz'][1]:.2f} cm, "
               f"along {s['median_offset_from_tutor_cm_xyz'][0]:.2f}, up {s['median_offset_from_tutor_cm_xyz'][2]:.2f}; "
-              f"box pushed {s['median_pushed_cm']:.2f} cm before the close")  # fmt: skip
+              f"box pushed {s['median_pushed_cm']:.2f} cm before the close; grasp level {s['median_grasp_level_106']:.1f} "
+              f"at step 106; hand {s['median_rise_cm_114']:.1f} cm up at step 114 (tutor {s['median_tutor_rise_cm_114']:.1f}); "
+              f"box slipped 1.5 cm down the hand in {s['slipped']}")  # fmt: skip
     for o in out:
         if not o["success"]:
-            print(f"  trial {o['trial']:3d}: {o['reason']}; offset {o['offset_cm']} cm, pushed {o['pushed_cm']} cm")
+            print(f"  trial {o['trial']:3d}: {o['reason']}; offset {o['offset_cm']} cm, pushed {o['pushed_cm']} cm, "
+                  f"closed step {o['close_step']} (tutor {o['tutor_close_step']}), up {o['rise_cm_114']} cm at 114 "
+                  f"(tutor {o['tutor_rise_cm_114']}), slipped at {o['slipped_step']}")  # fmt: skip
     (a.run / "miss_probe.json").write_text(json.dumps({"summary": summary, "trials": out}, indent=1) + "\n")
     print(f"wrote {a.run / 'miss_probe.json'}")
 
