@@ -100,6 +100,29 @@ def test_pretrain_then_train_starts_from_it(tr):
     assert "init: runs/pretrain/mstnn-slow/model.pt" in r.output
     fit = json.loads((tr / "runs" / "mstnn-slow" / "fit.json").read_text())
     assert fit["init"] == "runs/pretrain/mstnn-slow/model.pt"
+    # the test files record no hand (the first hand's), the scene builds robot.SPREAD's: both noted
+    assert json.loads((folder / "pretrain.json").read_text())["hand_spread_m"] == 0.0
+    assert "was pretrained on grasps recorded with another hand" in " ".join(r.output.split())
+
+
+def test_the_note_for_a_pretraining_with_another_hand(tmp_path, monkeypatch):
+    from vmdnn_cli import robot
+    from vmdnn_cli.train_run import init_hand_notes
+
+    pre = tmp_path / "pretrain" / "mstnn-slow"
+    pre.mkdir(parents=True)
+    monkeypatch.setattr(robot, "SPREAD", 0.01)
+    assert init_hand_notes(None) == [] and init_hand_notes(pre / "model.pt") == []  # no pretrain.json: a train run
+    (pre / "pretrain.json").write_text(json.dumps({"data": str(tmp_path / "gone"), "hand_spread_m": 0.01}))
+    assert init_hand_notes(pre / "model.pt") == []  # the scene's hand
+    (pre / "pretrain.json").write_text(json.dumps({"data": str(tmp_path / "gone"), "hand_spread_m": 0.0}))
+    (note,) = init_hand_notes(pre / "model.pt")
+    assert "spread 0.0 cm a side, the scene's 1.0 cm" in note
+    (pre / "pretrain.json").write_text(json.dumps({"data": str(tmp_path / "gone")}))  # older file, data gone
+    assert init_hand_notes(pre / "model.pt") == []
+    write_folder(tmp_path / "grasps", "grasp", n=1)  # ... data there, recorded without a hand: the first
+    (pre / "pretrain.json").write_text(json.dumps({"data": str(tmp_path / "grasps")}))
+    assert len(init_hand_notes(pre / "model.pt")) == 1
 
 
 def test_init_from_a_vision_checkpoint_and_none(tr):

@@ -24,12 +24,13 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vmdnn_cli.dataset import load_gesture_clips, load_trials
+from vmdnn_cli.dataset import collected_hand, load_gesture_clips, load_trials
 from vmdnn_cli.model import VMDNN, load_vision
 from vmdnn_cli.model_config import get_condition
 from vmdnn_cli.train_config import TrainConfig, get_train_config
 from vmdnn_cli.train_run import (
     PRETRAIN_RUNS,
+    PRETRAIN_SUMMARY,
     OnProgress,
     checkpoint_epoch,
     seed_everything,
@@ -49,7 +50,7 @@ from vmdnn_cli.training import (
 PRETRAIN_DATA = Path("data/pretrain")  # `vmdnn collect --split pretrain`
 VISION_EPOCHS = 200  # (a); not in the paper
 GRASP_EPOCHS = 500  # (b); not in the paper
-SUMMARY = "pretrain.json"
+SUMMARY = PRETRAIN_SUMMARY
 STAGES = ("vision", "grasp")
 
 
@@ -181,6 +182,7 @@ def pretrain(
         "condition": condition,
         "seed": seed,
         "data": str(data),
+        "hand_spread_m": collected_hand(data),  # the hand its grasps were recorded with (train_run.init_hand_notes)
         **{
             s.stage: {"epoch": s.epoch, "epochs": s.epochs, "checkpoint": str(s.checkpoint), **s.metrics}
             for s in (vision, grasp)

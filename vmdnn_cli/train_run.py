@@ -49,6 +49,7 @@ TRAIN_DATA = Path("data/tr")  # `vmdnn collect --split tr`
 PRETRAIN_SPLIT = "pretrain"  # data/pretrain beside data/tr: the grasp trials rehearsed by default
 RUNS = Path("runs")  # runs/<condition>/
 PRETRAIN_RUNS = RUNS / "pretrain"  # runs/pretrain/<condition>/model.pt: the default --init
+PRETRAIN_SUMMARY = "pretrain.json"  # what `vmdnn pretrain` writes beside that model.pt
 FIT = "fit.json"
 
 OnProgress = Callable[[str, int, int, dict | None], None]  # (stage, epoch, epochs, record or None)
@@ -301,6 +302,8 @@ def prepare_training(
         alternates = (images, torch.cat([p[0][1] for p in parts]))
         notes += [p[1] + f", each trial replaced by one with chance {cfg.augment:g}" for p in parts]
     notes += hand_notes([Path(data), *([rehearsal.folder] if rehearsal else []), *perturbed])
+    if not start:
+        notes += init_hand_notes(init_path)
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
         init_desc = f"resumed (epoch {start})"
@@ -350,6 +353,24 @@ def _holds(folder: str | Path, kind: str) -> bool:
 def rehearsal_kind(folder: str | Path) -> str:
     """The trials a rehearsal folder holds: "cued" (the cued split) if it has any, else "grasp"."""
     return "cued" if _holds(folder, "cued") else "grasp"
+
+
+def init_hand_notes(init: Path | None) -> list[str]:
+    """A note when `init` is a pretraining (its folder's pretrain.json) whose grasps were recorded
+    with another hand than the scene's: it learnt to close and lift with other fingers (the
+    twelfth session measured what that costs, docs/training.md). A pretrain.json without
+    `hand_spread_m` is read from its data folder when that is still there."""
+    summary = Path(init).parent / PRETRAIN_SUMMARY if init is not None else None
+    if summary is None or not summary.is_file():
+        return []
+    info = json.loads(summary.read_text())
+    hand = info.get("hand_spread_m")
+    if hand is None and info.get("data") and Path(info["data"]).is_dir():
+        hand = collected_hand(info["data"])
+    if hand is None or abs(hand - robot.SPREAD) <= 1e-9:
+        return []
+    return [f"note: {init} was pretrained on grasps recorded with another hand (spread {hand * 100:.1f} cm a side, "
+            f"the scene's {robot.SPREAD * 100:.1f} cm): `vmdnn pretrain` on data collected for this scene"]  # fmt: skip
 
 
 def hand_notes(folders: list[Path]) -> list[str]:
