@@ -118,6 +118,7 @@ def test_the_note_for_a_pretraining_with_another_hand(tmp_path, monkeypatch):
     (pre / "pretrain.json").write_text(json.dumps({"data": str(tmp_path / "gone"), "hand_spread_m": 0.0}))
     (note,) = init_hand_notes(pre / "model.pt")
     assert "spread 0.0 cm a side, the scene's 1.0 cm" in note
+    assert init_hand_notes(pre / "vision.pt") == []  # the vision stage: gesture clips, no grasps
     (pre / "pretrain.json").write_text(json.dumps({"data": str(tmp_path / "gone")}))  # older file, data gone
     assert init_hand_notes(pre / "model.pt") == []
     write_folder(tmp_path / "grasps", "grasp", n=1)  # ... data there, recorded without a hand: the first

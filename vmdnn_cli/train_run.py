@@ -360,8 +360,10 @@ def init_hand_notes(init: Path | None) -> list[str]:
     with another hand than the scene's: it learnt to close and lift with other fingers (the
     twelfth session measured what that costs, docs/training.md). A pretrain.json without
     `hand_spread_m` is read from its data folder when that is still there."""
-    summary = Path(init).parent / PRETRAIN_SUMMARY if init is not None else None
-    if summary is None or not summary.is_file():
+    if init is None or Path(init).name == "vision.pt":  # the vision stage saw gesture clips only
+        return []
+    summary = Path(init).parent / PRETRAIN_SUMMARY
+    if not summary.is_file():
         return []
     info = json.loads(summary.read_text())
     hand = info.get("hand_spread_m")
@@ -369,8 +371,9 @@ def init_hand_notes(init: Path | None) -> list[str]:
         hand = collected_hand(info["data"])
     if hand is None or abs(hand - robot.SPREAD) <= 1e-9:
         return []
-    return [f"note: {init} was pretrained on grasps recorded with another hand (spread {hand * 100:.1f} cm a side, "
-            f"the scene's {robot.SPREAD * 100:.1f} cm): `vmdnn pretrain` on data collected for this scene"]  # fmt: skip
+    note = (f"note: {init} was pretrained on grasps recorded with another hand (spread {hand * 100:.1f} cm a side, "
+            f"the scene's {robot.SPREAD * 100:.1f} cm): `vmdnn pretrain` on data collected for this scene")  # fmt: skip
+    return [note]
 
 
 def hand_notes(folders: list[Path]) -> list[str]:
