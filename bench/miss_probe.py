@@ -66,7 +66,7 @@ def main() -> None:
         return np.array(rows), judge(env)
 
     def lift(rows, close):
-        """The grasp centre's rise since the close at step 114, and the first step the box had
+        """The grasp centre's rise from the close to step 114, and the first step the box had
         slipped 1.5 cm down the hand since the close (None: it stayed, or the hand never closed)."""
         if rows[close, 5] < 5.5:
             return None, None
@@ -80,6 +80,7 @@ def main() -> None:
         net, verdict = replay(ts.specs[i], r.trial.commands)
         tutor, _ = replay(ts.specs[i], ts.commands[i].numpy())
         close, close_tutor = int(np.argmax(net[:, 5] >= 5.5)), int(np.argmax(tutor[:, 5] >= 5.5))
+        rise, slipped = lift(net, close)
         out.append({
             "trial": i, "success": bool(r.verdict.success), "replayed_success": bool(verdict.success),
             "reason": r.verdict.reason, "close_step": close + 1, "tutor_close_step": close_tutor + 1,
@@ -87,8 +88,7 @@ def main() -> None:
             "tutor_offset_cm": (tutor[close_tutor, :3] * 100).round(2).tolist(),
             "pushed_cm": round(float(np.linalg.norm(net[close, 3:5] - net[0, 3:5]) * 100), 2),
             "grasp_level_106": round(float(net[105, 5]), 2), "tutor_grasp_level_106": round(float(tutor[105, 5]), 2),
-            "rise_cm_114": lift(net, close)[0], "tutor_rise_cm_114": lift(tutor, close_tutor)[0],
-            "slipped_step": lift(net, close)[1],
+            "rise_cm_114": rise, "tutor_rise_cm_114": lift(tutor, close_tutor)[0], "slipped_step": slipped,
         })  # fmt: skip
     for e in envs:
         e.close()
