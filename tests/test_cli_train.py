@@ -195,7 +195,7 @@ def test_rehearsal_and_jitter(tr):
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "ema": 0.0,
-        "gesture_loss": 0.0,
+        "gesture_loss": 0.0, "pfc_noise": 0.0,
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -220,6 +220,17 @@ def test_weight_average_option(tr):
     assert set(load_checkpoint(out / "model.pt")) >= {"model", "train_model", "ema_updates"}
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--ema", "1")
     assert r.exit_code != 0 and "Traceback" not in r.output and "ema must be in 0..1" in r.output, r.output
+
+
+def test_pfc_noise_option(tr):
+    """--pfc-noise is noted, recorded in config.json and kept by DAgger rounds; a negative std is one line."""
+    r = vmdnn("train", "-c", "cnn-slow", *TINY, "--pfc-noise", "0.05", "--rehearse", "none")
+    assert r.exit_code == 0 and "PFC noise 0.05: PFC's state kicked" in r.output, r.output
+    out = tr / "runs" / "cnn-slow"
+    assert json.loads((out / "config.json").read_text())["train"]["pfc_noise"] == 0.05
+    assert train_run.recipe_of(out)["pfc_noise"] == 0.05
+    r = vmdnn("train", "-c", "cnn-slow", *TINY, "--out", "bad", "--pfc-noise", "-1")
+    assert r.exit_code != 0 and "Traceback" not in r.output and "pfc_noise must be >= 0" in r.output, r.output
 
 
 def test_cued_rehearsal(tr):

@@ -116,6 +116,30 @@ def test_sequence_and_step_mode_agree(condition):
         torch.testing.assert_close(acts_step[k], acts_seq[k], atol=1e-5, rtol=0)
 
 
+def test_pfc_noise_kicks_the_pfc_state_after_each_update():
+    """forward's pfc_noise is added to PFC's state u right after its update: zero noise is no noise,
+    nothing moves before the first kick, at it PFC(t) = act(u(t) + n(t)), and the motor layers,
+    reading PFC, move after it."""
+    torch.manual_seed(0)
+    model = VMDNN(get_condition("mstnn-slow"))
+    x = images(2, 12)
+    noise = torch.zeros(2, 12, 20)
+    noise[:, 5] = 0.5 * torch.randn(2, 20, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        plain, plain_acts = model(x, return_activations=True)
+        torch.testing.assert_close(model(x, pfc_noise=torch.zeros(2, 12, 20)), plain, atol=1e-6, rtol=0)
+        kicked, acts = model(x, return_activations=True, pfc_noise=noise)
+        state = model.init_state(2)
+        for t in range(6):
+            _, state, _ = model.step(x[:, t], state)  # state.pfc: u(5) after the sixth step
+    torch.testing.assert_close(kicked[:, :5], plain[:, :5], atol=1e-6, rtol=0)
+    torch.testing.assert_close(acts["pfc"][:, :5], plain_acts["pfc"][:, :5], atol=1e-6, rtol=0)
+    torch.testing.assert_close(acts["pfc"][:, 5], 1.7159 * torch.tanh((state.pfc + noise[:, 5]) * 2 / 3),
+                               atol=1e-5, rtol=0)  # fmt: skip
+    assert (acts["pfc"][:, 11] - plain_acts["pfc"][:, 11]).abs().max() > 1e-2  # tau 150: the kick stays
+    assert (acts["m_s"][:, 6:] - plain_acts["m_s"][:, 6:]).abs().max() > 1e-4  # M_S reads PFC
+
+
 def test_gesture_classifier_shares_vision_and_keeps_its_head_apart():
     model = VMDNN(get_condition("mstnn-slow"))
     clf = GestureClassifier(model)

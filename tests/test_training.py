@@ -186,6 +186,17 @@ def test_gesture_loss_trains_the_gesture_reading(tmp_path):
         train(model(), imgs, tgt, small(epochs=1, gesture_loss=1.0), tmp_path / "none", resume=False)
 
 
+def test_pfc_noise_is_drawn_per_batch_reproducibly_and_changes_the_training(tmp_path):
+    imgs, tgt = data()
+    noisy = [train(model(), imgs, tgt, small(epochs=2, pfc_noise=0.5), tmp_path / f"n{i}", resume=False)
+             for i in range(2)]  # fmt: skip
+    plain = train(model(), imgs, tgt, small(epochs=2), tmp_path / "plain", resume=False)
+    assert [r["loss"] for r in noisy[0].history] == [r["loss"] for r in noisy[1].history]
+    assert noisy[0].history[0]["loss"] != plain.history[0]["loss"]
+    with pytest.raises(VMDNNError, match="pfc_noise must be >= 0"):
+        TrainConfig(pfc_noise=-0.1)
+
+
 def test_resume_refuses_another_condition(tmp_path):
     imgs, tgt = data()
     train(model(), imgs, tgt, small(epochs=1), tmp_path)

@@ -115,8 +115,13 @@ class VMDNN(nn.Module):
         mf_u = leaky(mf_u, self.mf_rec(m_prev), c.tau_mf)  # (B, 50)
         return pfc_u, ms_u, mf_u, pfc_y, act(ms_u), act(mf_u)
 
-    def recurrent(self, pfc_x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def recurrent(
+        self, pfc_x: torch.Tensor, pfc_noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """PFC, M_S, M_F for t = 1..T from PFC's input (B, T, 20) -> their activations over t.
+
+        `pfc_noise` (B, T, 20), training only and not in the paper: added to PFC's internal state u
+        after each step's update (TrainConfig.pfc_noise); None: the equations as written.
 
         The equations of `cell`, rearranged so that a step costs two matmuls and two tanh calls:
         - each state is kept as u' = 2u/3, so y = 1.7159 tanh(u'); eq. 3 is linear in u, so u' obeys
@@ -145,10 +150,13 @@ class VMDNN(nn.Module):
             [pfc_x.new_full((S,), 1.0 / c.tau_ms), pfc_x.new_full((c.mf_units,), 1.0 / c.tau_mf)]
         )
         z, pfc_u, m_u = zero(B, P + M), zero(B, P), zero(B, M)  # states start at zero
+        kicks = (2.0 / 3.0 * pfc_noise).transpose(0, 1).unbind(0) if pfc_noise is not None else None
         zs = []
-        for x_t in x.unbind(0):  # x_t (B, 100)
+        for t, x_t in enumerate(x.unbind(0)):  # x_t (B, 100)
             r = torch.addmm(x_t, z, w_rec)  # inputs into [PFC, M_S, M_F] at t, scaled by 2/3
             pfc_u = torch.lerp(pfc_u, r[:, :P], 1.0 / c.tau_pfc)
+            if kicks is not None:
+                pfc_u = pfc_u + kicks[t]
             z_pfc = torch.tanh(pfc_u)  # PFC(t) / 1.7159
             m_u = torch.lerp(m_u, torch.addmm(r[:, P:], z_pfc, w_pfc_m), rate_m)
             z = torch.cat([z_pfc, torch.tanh(m_u)], dim=1)  # [PFC, M_S, M_F](t) / 1.7159
@@ -163,15 +171,19 @@ class VMDNN(nn.Module):
 
     # ---- sequence mode (training, open loop) ------------------------------------------------------
 
-    def forward(self, images: torch.Tensor, return_activations: bool = False):
+    def forward(
+        self, images: torch.Tensor, return_activations: bool = False, pfc_noise: torch.Tensor | None = None
+    ):
         """Images (B, T, 1, 48, 64) in [-1, 1] -> log-probs (B, T, 11, 10) [, activations dict].
+
+        `pfc_noise` (B, T, 20): added to PFC's state each step (training only; see `recurrent`).
 
         Activations: v_f (B, T, 4, 11, 15), v_s (B, T, 8, 3, 5), pfc (B, T, 20), m_s (B, T, 30),
         m_f (B, T, 50), m_o (B, T, 11, 10) softmax probabilities.
         """
         c = self.cfg
         v_f, v_s, pfc_x = self.vision(images)
-        pfc, m_s, m_f = self.recurrent(pfc_x)  # (B, T, 20), (B, T, 30), (B, T, 50)
+        pfc, m_s, m_f = self.recurrent(pfc_x, pfc_noise)  # (B, T, 20), (B, T, 30), (B, T, 50)
         log_probs = self.output(leaky_scan(self.mo(m_f), c.tau_mo))  # (B, T, 11, 10)
         if not return_activations:
             return log_probs

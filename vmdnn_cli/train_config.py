@@ -78,6 +78,12 @@ class TrainConfig:
     model (the trained weights are kept beside it for resuming); 0.999 averages over about the last
     1,000 updates, some 33 epochs of the default (Polyak averaging; not in the paper, see
     docs/training.md; 0: off, the last update's weights)."""
+    pfc_noise: float = 0.0
+    """Std of Gaussian noise added to PFC's internal state u at every training step (drawn per
+    trial and step from the batch's generator; never in rollouts). With PFC's time constant of 150
+    the per-step kicks add up to a slowly drifting offset of about pfc_noise * sqrt(tau / 2) per unit,
+    so the motor layers learn to reach from a PFC state a little off the trained ones, as a novel
+    subject's gesture leaves it (not in the paper, see docs/training.md; 0: off)."""
     seed: int = 0
     """Seed of the order in which trials are drawn (the caller seeds the model's initialisation)."""
     num_threads: int = 0
@@ -104,6 +110,8 @@ class TrainConfig:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
         if self.gesture_loss < 0:
             raise VMDNNError(f"train config: gesture_loss must be >= 0, got {self.gesture_loss}")
+        if self.pfc_noise < 0:
+            raise VMDNNError(f"train config: pfc_noise must be >= 0, got {self.pfc_noise}")
         if not 0 <= self.ema < 1:
             raise VMDNNError(f"train config: ema must be in 0..1 (below 1), got {self.ema}")
         if not 0 <= self.stretch <= 0.5:

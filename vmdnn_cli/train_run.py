@@ -197,6 +197,7 @@ def prepare_training(
     stretch: float | None = None,
     ema: float | None = None,
     gesture_loss: float | None = None,
+    pfc_noise: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -219,7 +220,7 @@ def prepare_training(
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
                      ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch),
-                     ("ema", ema), ("gesture_loss", gesture_loss))
+                     ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -256,6 +257,8 @@ def prepare_training(
         notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials")
     if cfg.jitter > 0:
         notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
+    if cfg.pfc_noise > 0:
+        notes.append(f"PFC noise {cfg.pfc_noise:g}: PFC's state kicked by Gaussian noise at every training step")
     if cfg.ema > 0:
         notes.append(f"weight average: model.pt holds the weights' moving average (decay {cfg.ema:g} an update)")
     screens = None
@@ -439,6 +442,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["stretch"] = train_cfg.get("stretch", 0.0)
     options["ema"] = train_cfg.get("ema", 0.0)
     options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
+    options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)
     folder = json.loads(fit.read_text()).get("rehearse") if fit.exists() else None
     options["rehearse"] = folder or "none"
     return options

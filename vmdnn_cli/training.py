@@ -470,7 +470,10 @@ def train(
             raw = screens.stretch(raw, idx, cfg.stretch, g)
         x = jitter(raw, cfg.jitter, g).to(device)  # (B, T, 1, H, W)
         y = targets[idx].to(device)  # (B, T, 11, 10)
-        log_probs = model(x)  # (B, T, 11, 10)
+        noise = None
+        if cfg.pfc_noise > 0:  # PFC's state kicked each step (TrainConfig.pfc_noise)
+            noise = (cfg.pfc_noise * torch.randn(*x.shape[:2], model.cfg.pfc_units, generator=g)).to(device)
+        log_probs = model(x, pfc_noise=noise)  # (B, T, 11, 10)
         with torch.no_grad():  # open-loop errors of the decoded outputs
             err = (decode(log_probs.exp()) - decode(y)).abs()  # (B, T, 11)
         errors = {"joint": err[..., :N_JOINTS], "grasp": err[..., GRASP], "foveation": err[..., FOVEATION]}

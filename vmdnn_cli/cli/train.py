@@ -158,6 +158,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        pfc_noise: Annotated[
+            float | None,
+            typer.Option(
+                help="Std of Gaussian noise added to PFC's internal state at every training step "
+                "(never in rollouts; e.g. 0.03; default: the recipe's, 0 = off).",
+                show_default=False,
+            ),
+        ] = None,
         ema: Annotated[
             float | None,
             typer.Option(
@@ -207,6 +215,7 @@ def register(app: typer.Typer) -> None:
                 stretch=stretch,
                 ema=ema,
                 gesture_loss=gesture_loss,
+                pfc_noise=pfc_noise,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
             )
