@@ -17,6 +17,7 @@ import argparse
 import json
 import statistics
 import sys
+from decimal import ROUND_HALF_UP, Decimal
 from pathlib import Path
 
 SPLITS = ("tr", "obj", "sub", "objxsub")
@@ -24,11 +25,16 @@ TITLES = {"tr": "TR", "obj": "OBJ", "sub": "SUB", "objxsub": "OBJ×SUB"}
 ORDER = ("cnn-fast", "cnn-slow", "mstnn-fast", "mstnn-slow")
 
 
+def _f(x: float) -> str:
+    """One decimal, halves rounded up (89.25 -> 89.3), as the docs' tables write a mean."""
+    return str(Decimal(repr(x)).quantize(Decimal("0.1"), rounding=ROUND_HALF_UP))
+
+
 def _cell(values: list[float]) -> str:
     if not values:
         return "–"
     mean = statistics.fmean(values)
-    return f"{mean:.1f} ± {statistics.stdev(values):.1f}" if len(values) > 1 else f"{mean:.1f}"
+    return f"{_f(mean)} ± {_f(statistics.stdev(values))}" if len(values) > 1 else _f(mean)
 
 
 def read_runs(runs: list[Path]) -> dict[str, list[dict]]:
