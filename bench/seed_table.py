@@ -60,11 +60,11 @@ def summarize(by_condition: dict[str, list[dict]]) -> dict[str, dict]:
     for condition in sorted(by_condition, key=lambda c: (ORDER.index(c) if c in ORDER else 9, c)):
         evs = by_condition[condition]
         row = {"runs": [e["run"] for e in evs], "success": {}, "confusion": {}, "paper": {}}
+        paper = evs[0].get("paper", {})
         for s in SPLITS:
             got = [e["aggregated"][s] for e in evs if s in e["aggregated"]]
             row["success"][s] = [g["pc_success"] for g in got]
             row["confusion"][s] = [g["pc_confusion"] for g in got if g.get("n_failures")]
-            paper = evs[0].get("paper", {})
             row["paper"][s] = (paper.get("pc_success", {}).get(s), paper.get("pc_confusion", {}).get(s))
         out[condition] = row
     return out

@@ -150,13 +150,13 @@ class VMDNN(nn.Module):
             [pfc_x.new_full((S,), 1.0 / c.tau_ms), pfc_x.new_full((c.mf_units,), 1.0 / c.tau_mf)]
         )
         z, pfc_u, m_u = zero(B, P + M), zero(B, P), zero(B, M)  # states start at zero
-        kicks = (2.0 / 3.0 * pfc_noise).transpose(0, 1).unbind(0) if pfc_noise is not None else None
+        kicks = (2.0 / 3.0 * pfc_noise).unbind(1) if pfc_noise is not None else [None] * T  # u' = 2u/3
         zs = []
-        for t, x_t in enumerate(x.unbind(0)):  # x_t (B, 100)
+        for x_t, kick in zip(x.unbind(0), kicks):  # x_t (B, 100)
             r = torch.addmm(x_t, z, w_rec)  # inputs into [PFC, M_S, M_F] at t, scaled by 2/3
             pfc_u = torch.lerp(pfc_u, r[:, :P], 1.0 / c.tau_pfc)
-            if kicks is not None:
-                pfc_u = pfc_u + kicks[t]
+            if kick is not None:
+                pfc_u = pfc_u + kick
             z_pfc = torch.tanh(pfc_u)  # PFC(t) / 1.7159
             m_u = torch.lerp(m_u, torch.addmm(r[:, P:], z_pfc, w_pfc_m), rate_m)
             z = torch.cat([z_pfc, torch.tanh(m_u)], dim=1)  # [PFC, M_S, M_F](t) / 1.7159

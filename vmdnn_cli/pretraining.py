@@ -50,7 +50,6 @@ from vmdnn_cli.training import (
 PRETRAIN_DATA = Path("data/pretrain")  # `vmdnn collect --split pretrain`
 VISION_EPOCHS = 200  # (a); not in the paper
 GRASP_EPOCHS = 500  # (b); not in the paper
-SUMMARY = PRETRAIN_SUMMARY
 STAGES = ("vision", "grasp")
 
 
@@ -98,7 +97,7 @@ class PretrainResult:
             self.grasp.checkpoint,
             self.out / "config.json",
             self.grasp.log,
-            self.out / SUMMARY,
+            self.out / PRETRAIN_SUMMARY,
         ]
 
 
@@ -189,5 +188,5 @@ def pretrain(
         },
         "train_config": {"vision": vision_cfg.to_dict(), "grasp": grasp_cfg.to_dict()},
     }
-    write_json_atomic(summary, out_c / SUMMARY)
+    write_json_atomic(summary, out_c / PRETRAIN_SUMMARY)
     return PretrainResult(condition, out_c, vision, grasp)
