@@ -195,7 +195,7 @@ def test_rehearsal_and_jitter(tr):
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0,
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -275,6 +275,35 @@ def test_screen_swap(tr):
     assert r.exit_code != 0 and "--swap needs the pretrain split's gesture clips" in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.1")
     assert r.exit_code != 0 and "--stretch needs the pretrain split's gesture clips" in r.output, r.output
+
+
+def test_donors_join_the_screen_swap(tr):
+    """--donors adds other gesture-clip folders (the virtual split) to the swap's donors; recorded in
+    fit.json and kept by DAgger rounds; a folder without clips, or the swap off, is one line."""
+    write_folder(tr / "data" / "pretrain", "gesture", n=4)
+    write_folder(tr / "data" / "virtual", "gesture", n=3)
+    write_folder(tr / "data" / "more", "gesture", n=2)
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--rehearse", "none", "--donors", "data/virtual,data/more")
+    assert r.exit_code == 0, r.output
+    assert ("screen swap: the gesture phases of 4 trials' and 4 clips from data/pretrain, 3 from data/virtual, "
+            "2 from data/more, pasted") in r.output  # fmt: skip
+    out = tr / "runs" / "cnn-fast"
+    assert json.loads((out / "fit.json").read_text())["donors"] == ["data/virtual", "data/more"]
+    assert train_run.recipe_of(out)["donors"] == ["data/virtual", "data/more"]
+    job = train_run.prepare_training("cnn-fast", data="data/tr", out=tr / "job", epochs=1, rehearse="none",
+                                     donors=["data/virtual"])  # fmt: skip
+    assert len(job.screens.clips) == 4 + 4 + 3 and job.donors == ["data/virtual"]
+    assert job.screens.clip_gestures.shape == (11,)
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "plain", "--rehearse", "none")
+    assert r.exit_code == 0 and "from data/virtual" not in r.output
+    assert train_run.recipe_of(tr / "plain")["donors"] == "none"
+    for args, message in (
+        (["--donors", "data/tr"], "--donors: no gesture clips in data/tr"),
+        (["--donors", "data/nowhere"], "--donors: no gesture clips in data/nowhere"),
+        (["--donors", "data/virtual", "--swap", "0"], "--donors: the clips are pasted by the screen swap"),
+    ):
+        r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--rehearse", "none", *args)
+        assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, (args, r.output)
 
 
 def test_gesture_loss_keeps_pretraining_on(tr):

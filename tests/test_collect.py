@@ -53,6 +53,15 @@ def test_pretrain_gesture_clips_are_50_steps(tmp_path):
     assert trial.images.shape == (50, 48, 64) and trial.tutor_success
 
 
+def test_virtual_split_collects_clips_of_virtual_subjects(tmp_path):
+    s = collect(CollectConfig(split="virtual", trials=2, out=tmp_path, workers=1))
+    assert (s.written, s.tutor_ok) == (2, 2)
+    a, b = (read_trial(tmp_path / "virtual" / f"gesture_{i:04d}.mcap") for i in range(2))
+    assert a.images.shape == (50, 48, 64) and (a.spec.subject, a.spec.gesture) == ("v0", "left")
+    assert (b.spec.subject, b.spec.gesture) == ("v0", "right")
+    assert np.abs(a.images[30].astype(int) - b.images[30]).mean() > 0.5  # the screen plays the gesture
+
+
 def _one_line_error(result):
     assert result.exit_code != 0
     text = result.output.strip()

@@ -119,6 +119,37 @@ def test_novel_subject_outside_training_ranges():
         assert {"height", "clothing", "amplitude", "offset"} <= set(outside)
 
 
+def test_virtual_subjects_stay_inside_the_training_ranges():
+    """v<k> draws every parameter inside the seven's range (n1 stays outside where it was), the same
+    k gives the same person, other k other people, and a virtual subject renders like the rest."""
+    from vmdnn_cli.subjects import get_subject, training_ranges, virtual_subject
+
+    ranges = training_ranges()
+    people = [virtual_subject(k) for k in range(60)]
+    for v in people:
+        for key, (lo, hi) in ranges.items():
+            assert lo <= getattr(v, key) <= hi, (v.name, key)
+        assert v.hand in {SUBJECTS[s].hand for s in TRAINING_SUBJECTS}
+    for key in ("height", "clothing", "amplitude", "offset"):  # n1 is outside every virtual subject
+        assert not ranges[key][0] <= getattr(SUBJECTS["n1"], key) <= ranges[key][1]
+    # the draws cover the ranges, not one corner of them
+    heights = [v.height for v in people]
+    assert max(heights) - min(heights) > 0.7 * (ranges["height"][1] - ranges["height"][0])
+    assert len({v.hand for v in people}) == 3
+    assert get_subject("v7") == virtual_subject(7) and virtual_subject(7).name == "v7"
+    assert virtual_subject(7) != virtual_subject(8)
+    a = render_clip("long", "v7", seed=1)
+    assert a.shape == (CLIP_FRAMES, FRAME_SIZE[1], FRAME_SIZE[0]) and np.array_equal(
+        a, render_clip("long", "v7", seed=1)
+    )
+    assert np.abs(a.astype(int) - render_clip("long", "v8", seed=1)).mean() > 1.0
+    for bad in ("v", "v07", "vx", "w3", "v-1"):
+        with pytest.raises(VMDNNError, match="unknown subject"):
+            get_subject(bad)
+    with pytest.raises(VMDNNError, match="non-negative"):
+        virtual_subject(-1)
+
+
 def test_screen_frames_follow_the_start_offset():
     for s in ("s7", "s1", "n1"):
         off = SUBJECTS[s].offset

@@ -86,6 +86,25 @@ def test_cued_grasps_are_meant_by_their_gesture():
     assert make_split("cued", n=5) == specs[:5]  # deterministic, a shorter n is a prefix
 
 
+def test_virtual_split_is_gesture_clips_by_virtual_subjects():
+    virtual = make_split("virtual")
+    assert (
+        len(virtual) == 400
+        and virtual == make_split("virtual")
+        and make_split("virtual", n=10) == virtual[:10]
+    )
+    assert {s.kind for s in virtual} == {"gesture"} and collections.Counter(s.gesture for s in virtual) == {
+        g: 100 for g in GESTURES
+    }
+    by_subject = collections.defaultdict(set)
+    for s in virtual:
+        by_subject[s.subject].add(s.gesture)
+    assert len(by_subject) == 100 and all(g == set(GESTURES) for g in by_subject.values())
+    assert not set(by_subject) & set(TRAINING_SUBJECTS + NOVEL_SUBJECTS)
+    other = {s.subject for s in make_split("virtual", seed=1)}
+    assert len(other) == 100 and not other & set(by_subject)  # another seed, other people
+
+
 def test_random_placements_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path, monkeypatch):
     monkeypatch.setenv("VMDNN_CACHE", str(tmp_path))
     first = make_split("objxsub", n=1)

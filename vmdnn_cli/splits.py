@@ -8,10 +8,12 @@
 | objxsub | 60 other random configurations | the novel subject |
 | pretrain | single-object grasps without gesture, then gesture clips watched from home | training subjects |
 | cued | 200 single-object grasps at random places, each cued by a gesture that means the object | training subjects |
+| virtual | 400 gesture clips watched from home: 100 virtual subjects x the 4 gestures | virtual subjects |
 
-The cued split is not in the paper: rehearsal grasps that look like TR trials while the gesture
-plays (the screen lit, a subject gesturing), where the pretrain grasps face a dark screen
-(docs/training.md).
+The cued and virtual splits are not in the paper. Cued: rehearsal grasps that look like TR trials
+while the gesture plays (the screen lit, a subject gesturing), where the pretrain grasps face a dark
+screen. Virtual: screens to paste over training trials (`vmdnn train --donors`), performed by
+people drawn inside the training subjects' ranges (`subjects.virtual_subject`; docs/training.md).
 
 The same seed gives the same specs. Random placements are kept only when both objects are
 reachable with a feasible tutor plan and do not overlap.
@@ -35,6 +37,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.gestures import NOVEL_SUBJECTS, TRAINING_SUBJECTS
 from vmdnn_cli.scene_config import OBJECT_SIZES, ORIENTATIONS, SceneConfig, world_yaw
 from vmdnn_cli.spec import GESTURES, OBJECT_KINDS, SPLITS, ObjectSpec, TrialSpec
+from vmdnn_cli.subjects import VIRTUAL_PREFIX
 
 # The 5 pair locations of TR: (x, y of the left object, y of the right object), metres; the 10
 # positions lie in the band where the iCub's right hand can present its pinch at every orientation.
@@ -49,6 +52,8 @@ SPLIT_SIZES = {"tr": 200, "obj": 60, "sub": 200, "objxsub": 60}
 PRETRAIN_GRASPS = 100  # single-object grasp trials of the pretrain split
 CUED_GRASPS = 200  # single-object grasps cued by a gesture (the cued split)
 SIDE_MARGIN = 0.03  # a cued object this far from the workspace's middle (y) may be cued by its side
+VIRTUAL_CLIPS = 400  # gesture clips of the virtual split: each virtual subject performs all 4 gestures
+VIRTUAL_STRIDE = 1_000_000  # virtual subjects of split seed s are v(s * stride), v(s * stride + 1), ...
 PRETRAIN_TAKES = 4  # takes per (gesture, training subject) among the pretrain gesture clips
 MIN_GAP = 0.012  # free space between the two objects' footprints (m)
 MIN_SEPARATION = 0.08  # left and right object centres at least this far apart in y (m)
@@ -192,6 +197,18 @@ def pretrain_specs(seed: int, n_grasps: int = PRETRAIN_GRASPS, takes: int = PRET
     return grasps + clips
 
 
+def virtual_specs(seed: int, n: int = VIRTUAL_CLIPS) -> list[TrialSpec]:
+    """n gesture clips watched from home (kind "gesture"): clip i is gesture i mod 4 by virtual
+    subject i // 4 of this seed, so every virtual subject performs the four gestures."""
+    if seed < 0 or seed * VIRTUAL_STRIDE + n // len(GESTURES) >= (seed + 1) * VIRTUAL_STRIDE:
+        raise VMDNNError(f"virtual split: seed {seed} and {n} clips do not fit its subject numbering")
+    return [
+        TrialSpec("virtual", i, seed, GESTURES[i % len(GESTURES)],
+                  f"{VIRTUAL_PREFIX}{seed * VIRTUAL_STRIDE + i // len(GESTURES)}", ())
+        for i in range(n)
+    ]  # fmt: skip
+
+
 def cued_specs(seed: int, n: int = CUED_GRASPS) -> list[TrialSpec]:
     """n single-object grasps at random places, each with a training subject's gesture that means
     the object by the target rule: its type, or its side when it lies clearly left or right of the
@@ -252,6 +269,8 @@ def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpe
         specs = tr_specs(seed)
     elif split == "sub":
         specs = tr_specs(seed, "sub", NOVEL_SUBJECTS)
+    elif split == "virtual":
+        return virtual_specs(seed, VIRTUAL_CLIPS if n is None else n)
     elif split == "cued":
         return _cached(split, seed, n, lambda: cued_specs(seed, n or CUED_GRASPS))
     elif split in ("obj", "objxsub"):

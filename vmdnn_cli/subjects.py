@@ -6,6 +6,11 @@ clothing, pace, amplitude, handedness, timing) read by `vmdnn_cli.gestures`. The
 `n1` lies outside the training subjects' ranges on several axes (shorter, broader, darker shirt,
 slower, larger movements, later start, more jitter) while doing the same four gestures.
 
+A virtual subject (`virtual_subject(k)`, named "v<k>"; not in the paper) draws every parameter
+uniformly inside the training subjects' range of it (the hand among theirs): new combinations of
+what the seven show, never beyond it, so `n1` stays outside on the same axes. They are screen
+donors for training (the virtual split, docs/training.md), never test subjects.
+
     >>> from vmdnn_cli.subjects import SUBJECTS, TRAINING_SUBJECTS, get_subject
     >>> get_subject("n1").height < min(SUBJECTS[s].height for s in TRAINING_SUBJECTS)
     True
@@ -15,6 +20,8 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+
+import numpy as np
 
 from vmdnn_cli.errors import VMDNNError
 
@@ -89,10 +96,45 @@ TRAINING_SUBJECTS = ("s1", "s2", "s3", "s4", "s5", "s6", "s7")
 NOVEL_SUBJECTS = ("n1",)
 
 
+VIRTUAL_PREFIX = "v"  # virtual subjects are "v0", "v1", ...
+_APPEARANCE = ("name", "hand")  # the fields not drawn from a numeric range
+
+
+def training_ranges() -> dict[str, tuple[float, float]]:
+    """(min, max) over the training subjects of every numeric Subject field."""
+    people = [SUBJECTS[s] for s in TRAINING_SUBJECTS]
+    return {
+        f.name: (min(getattr(p, f.name) for p in people), max(getattr(p, f.name) for p in people))
+        for f in dataclasses.fields(Subject)
+        if f.name not in _APPEARANCE
+    }
+
+
+def virtual_subject(k: int) -> Subject:
+    """Virtual subject k ("v<k>"): every numeric parameter drawn uniformly in the training subjects'
+    range (integers rounded), the hand among the training subjects' hands; the same k, the same person."""
+    if not isinstance(k, (int, np.integer)) or k < 0:
+        raise VMDNNError(f"virtual subject index {k!r} must be a non-negative integer")
+    rng = np.random.default_rng([int(k), 0x5B1EC7])
+    values, ranges = {}, training_ranges()
+    for f in dataclasses.fields(Subject):
+        if f.name in _APPEARANCE:
+            continue
+        v = float(rng.uniform(*ranges[f.name]))
+        values[f.name] = round(v) if f.type == "int" else round(v, 4)
+    values["hold"] = min(values["hold"], 0.97 - values["peak"])
+    hands = sorted({SUBJECTS[s].hand for s in TRAINING_SUBJECTS})
+    return Subject(name=f"{VIRTUAL_PREFIX}{int(k)}", hand=hands[int(rng.integers(len(hands)))], **values)
+
+
 def get_subject(subject: str | Subject) -> Subject:
-    """The `Subject` named `subject` (or `subject` itself); VMDNNError for an unknown name."""
+    """The `Subject` named `subject` (or `subject` itself): a table row or a virtual subject "v<k>";
+    VMDNNError for an unknown name."""
     if isinstance(subject, Subject):
         return subject
-    if subject not in SUBJECTS:
-        raise VMDNNError(f"unknown subject {subject!r}; expected one of {', '.join(SUBJECTS)}")
-    return SUBJECTS[subject]
+    if subject in SUBJECTS:
+        return SUBJECTS[subject]
+    digits = subject[len(VIRTUAL_PREFIX) :] if isinstance(subject, str) and subject.startswith(VIRTUAL_PREFIX) else ""
+    if digits.isdigit() and digits == str(int(digits)):
+        return virtual_subject(int(digits))
+    raise VMDNNError(f"unknown subject {subject!r}; expected one of {', '.join(SUBJECTS)} or v<k> (virtual)")

@@ -166,6 +166,7 @@ class TrainJob:
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None  # perturbed images, base index
     rehearsal: TrialSet | None = None  # grasp trials trained beside `trials` (--rehearse)
     screens: ScreenDonors | None = None  # other performances of each row's gesture (--swap)
+    donors: list[str] = field(default_factory=list)  # the --donors folders among them
 
 
 @dataclass
@@ -198,6 +199,7 @@ def prepare_training(
     ema: float | None = None,
     gesture_loss: float | None = None,
     pfc_noise: float | None = None,
+    donors: str | Path | list | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -210,6 +212,10 @@ def prepare_training(
     placements all over the workspace, where TR has 5 pair locations; not in the paper, see
     docs/training.md); None: `<data>/../pretrain` if the recipe rehearses (TrainConfig.rehearse)
     and it holds grasp trials; "none": TR alone.
+
+    `donors`: more gesture-clip folders (a list, or comma-separated; `vmdnn collect --split virtual`)
+    whose clips join the screen donors of --swap / --gesture-loss; None or "none": the pretrain
+    clips and the trials' own only.
 
     `init`: a checkpoint (model.pt, or a vision.pt for the vision pathway only); None picks
     `<pretrain_runs>/<condition>/model.pt` if it exists, else trains from scratch; "none" forces scratch.
@@ -274,9 +280,13 @@ def prepare_training(
             notes.append(f"{label} off: no pretrain gesture clips in {clips_folder}{hint}")
             cfg = replace(cfg, **{name: 0.0})
     wanted = [name for name, _, _ in needs_clips if getattr(cfg, name) > 0]
+    extra = donor_folders(donors)
+    if extra and not (cfg.swap > 0 or cfg.gesture_loss > 0):
+        raise VMDNNError("--donors: the clips are pasted by the screen swap or read by the gesture loss; "
+                         "both are off (give --swap or --gesture-loss above 0)")  # fmt: skip
     if wanted:
         option = "--" + wanted[0].replace("_", "-")
-        screens, note = screen_donors(trials, rehearsal, clips_folder, option)
+        screens, note = screen_donors(trials, rehearsal, clips_folder, option, extra)
         if cfg.swap > 0:
             notes.append(note + f", pasted over a drawn trial's screen with chance {cfg.swap:g}")
         if cfg.stretch > 0:
@@ -315,16 +325,27 @@ def prepare_training(
         init_desc = str(init_path) if init_path else "scratch"
     if start >= cfg.epochs:
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
-    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens)
+    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens,
+                    [str(f) for f in extra])  # fmt: skip
+
+
+def donor_folders(donors: str | Path | list | None) -> list[Path]:
+    """The --donors folders: None / "none" -> []; a comma-separated string or a list -> paths."""
+    if donors is None or (isinstance(donors, (str, Path)) and str(donors).lower() in ("", "none")):
+        return []
+    items = str(donors).split(",") if isinstance(donors, (str, Path)) else [str(d) for d in donors]
+    return [Path(d.strip()) for d in items if d.strip()]
 
 
 def screen_donors(
-    trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Path, option: str = "--swap"
-) -> tuple[ScreenDonors, str]:
-    """The gesture phases to paste (--swap): the pretrain gesture clips in `clips_folder` and the
-    trials' own; every row's gesture id (-1 for the rehearsed pretrain grasps). The clips are
-    required: their first frame (the bare table) tells where the screen ends (augment.screen_mask),
-    their motion where the figure stands (--stretch). `option` names the option in errors."""
+    trials: TrialSet, rehearsal: TrialSet | None, clips_folder: Path, option: str = "--swap",
+    extra: list[Path] = (),
+) -> tuple[ScreenDonors, str]:  # fmt: skip
+    """The gesture phases to paste (--swap): the pretrain gesture clips in `clips_folder`, the
+    trials' own and those of the `extra` clip folders (--donors); every row's gesture id (-1 for the
+    rehearsed pretrain grasps). The pretrain clips are required: their first frame (the bare table)
+    tells where the screen ends (augment.screen_mask), their motion where the figure stands
+    (--stretch). `option` names the option in errors."""
     steps = PHASES["gesture"][1]
     if not _holds(clips_folder, "gesture"):
         raise VMDNNError(
@@ -334,14 +355,26 @@ def screen_donors(
     clips = load_trials(clips_folder, kind="gesture")
     if clips.n_steps < steps:
         raise VMDNNError(f"{option}: the clips in {clips.folder} have {clips.n_steps} steps, fewer than {steps}")
+    more = []
+    for folder in extra:
+        if not _holds(folder, "gesture"):
+            raise VMDNNError(f"--donors: no gesture clips in {folder}; collect them with `vmdnn collect --split virtual`")
+        more.append(load_trials(folder, kind="gesture"))
+        if more[-1].n_steps < steps:
+            raise VMDNNError(f"--donors: the clips in {folder} have {more[-1].n_steps} steps, fewer than {steps}")
+        if more[-1].images.shape[2:] != clips.images.shape[2:]:
+            raise VMDNNError(f"--donors: the clips in {folder} are {tuple(more[-1].images.shape[2:])} images, "
+                             f"the trials {tuple(clips.images.shape[2:])}")  # fmt: skip
     trial_gestures = _gesture_ids(trials)
     donors = ScreenDonors(
-        torch.cat([trials.images[:, :steps], clips.images[:, :steps]]),
-        torch.cat([trial_gestures, _gesture_ids(clips)]),
+        torch.cat([trials.images[:, :steps], clips.images[:, :steps]] + [m.images[:, :steps] for m in more]),
+        torch.cat([trial_gestures, _gesture_ids(clips)] + [_gesture_ids(m) for m in more]),
         torch.cat([trial_gestures] + ([_gesture_ids(rehearsal)] if rehearsal is not None else [])),
         rest_frame=clips.images[0, 0],
     )
-    return donors, f"screen swap: the gesture phases of {len(trials)} trials' and {len(clips)} clips from {clips.folder}"
+    also = "".join(f", {len(m)} from {m.folder}" for m in more)
+    return donors, (f"screen swap: the gesture phases of {len(trials)} trials' and {len(clips)} clips from "
+                    f"{clips.folder}{also}")  # fmt: skip
 
 
 def _gesture_ids(ts: TrialSet) -> torch.Tensor:
@@ -443,8 +476,9 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["ema"] = train_cfg.get("ema", 0.0)
     options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
     options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)
-    folder = json.loads(fit.read_text()).get("rehearse") if fit.exists() else None
-    options["rehearse"] = folder or "none"
+    fitted = json.loads(fit.read_text()) if fit.exists() else {}
+    options["rehearse"] = fitted.get("rehearse") or "none"
+    options["donors"] = fitted.get("donors") or "none"
     return options
 
 
@@ -474,6 +508,7 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         "perturbed": None if job.alternates is None else int(job.alternates[1].numel()),
         "rehearse": None if job.rehearsal is None else str(job.rehearsal.folder),
         "rehearsal_trials": 0 if job.rehearsal is None else len(job.rehearsal),
+        "donors": job.donors,
         "seed": job.cfg.seed,
         "units": {"joint_err_deg": "deg", "grasp_err": "level", "foveation_err": "level"},
     }

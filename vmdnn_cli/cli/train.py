@@ -184,6 +184,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        donors: Annotated[
+            str | None,
+            typer.Option(
+                help="More gesture-clip folders (comma-separated) whose clips join the screen swap's "
+                "donors, e.g. data/virtual (`vmdnn collect --split virtual`; default: none).",
+                show_default=False,
+            ),
+        ] = None,
         freeze_vision: Annotated[
             bool | None,
             typer.Option(
@@ -218,6 +226,7 @@ def register(app: typer.Typer) -> None:
                 pfc_noise=pfc_noise,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
+                donors=donors,
             )
             for note in job.notes:
                 say(note)
