@@ -12,11 +12,16 @@ for:
   subject — `look` (clothing, skin, hair, wall, sleeve), `body` (height, shoulder, arm, head,
   x offset), `timing` (warp, peak, hold, end, offset), `motion` (amplitude, noise, hand).
 
+- `own with n1's <group>` (with `--read`): the trial's own subject with n1's traits of one group.
+
 The group whose swap closes most of the gap between `own` and `n1` is what the network reads
 wrongly. Output: the worst arm joint's median |error| at the grasp (as bench/open_loop_splits.py)
-and the share within 3.5°, printed and written to `<run>/subject_probe.json`.
+and the share within 3.5°; with `--read` also how often PFC's state at the gesture phase's end
+(step 50) lies nearest its own gesture's centroid, the centroids taken from the recorded trials
+(the decision the reach follows; closed-loop confusions are misreads of this kind). Printed and
+written to `<run>/subject_probe.json`.
 
-    python bench/subject_probe.py runs/js-mstnn-slow [--trials 100]
+    python bench/subject_probe.py runs/js-mstnn-slow [--trials 100] [--read]
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ from vmdnn_cli.gestures import screen_frames
 from vmdnn_cli.scene import VMDNNScene
 from vmdnn_cli.subjects import get_subject
 from vmdnn_cli.timeline import PHASES
-from vmdnn_cli.training import load_model
+from vmdnn_cli.training import load_model, to_float_images
 
 GESTURE_END = PHASES["gesture"][1]  # steps 1-50
 GROUPS = {
@@ -51,14 +56,38 @@ GROUPS = {
 
 
 def variant(own: str, group: str | None):
-    """The subject shown: `own` itself (group 'own'), n1, or n1 with `own`'s traits of `group`."""
+    """The subject shown: `own` itself (group 'own'), n1, n1 with `own`'s traits of `group`, or
+    (group "n1:<g>") `own` with n1's traits of group g."""
     if group == "own":
         return get_subject(own)
     n1 = get_subject("n1")
     if group is None:
         return n1
+    if group.startswith("n1:"):
+        keys = GROUPS[group[3:]]
+        return dataclasses.replace(get_subject(own), **{k: getattr(n1, k) for k in keys})
     src = get_subject(own)
     return dataclasses.replace(n1, **{k: getattr(src, k) for k in GROUPS[group]})
+
+
+def pfc_at_gesture_end(model, images: torch.Tensor, batch_size: int = 20) -> np.ndarray:
+    """(N, 20) PFC's activation at step 50 of each trial, open loop."""
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(images), batch_size):
+            _, acts = model(to_float_images(images[i : i + batch_size, :GESTURE_END], "cpu"), return_activations=True)
+            out.append(acts["pfc"][:, GESTURE_END - 1])
+    return torch.cat(out).numpy()
+
+
+def read_share(x: np.ndarray, gestures: list[str], centroids: dict[str, np.ndarray]) -> tuple[float, dict]:
+    """Share of trials whose state lies nearest their own gesture's centroid, overall and by gesture."""
+    names = list(centroids)
+    c = np.stack([centroids[g] for g in names])
+    read = [names[int(np.argmin(((c - v) ** 2).sum(axis=1)))] for v in x]
+    ok = np.array([r == g for r, g in zip(read, gestures)])
+    by = {g: round(100 * float(ok[[k == g for k in gestures]].mean()), 1) for g in names}
+    return round(100 * float(ok.mean()), 1), by
 
 
 def rerender(scene: VMDNNScene, trials, group: str | None) -> torch.Tensor:
@@ -78,6 +107,7 @@ def main() -> None:
     ap.add_argument("run", type=Path)
     ap.add_argument("--data", type=Path, default=Path("data/tr"))
     ap.add_argument("--trials", type=int, default=100, help="first N TR trials (default 100)")
+    ap.add_argument("--read", action="store_true", help="also PFC's gesture reading at step 50, and own with n1's traits")
     args = ap.parse_args()
     torch.set_num_threads(1)
     model, _ = load_model(args.run / "model.pt")
@@ -86,11 +116,13 @@ def main() -> None:
     keep = list(range(min(args.trials, len(tr))))
     tr.images, tr.commands, tr.specs = tr.images[keep], tr.commands[keep], [tr.specs[i] for i in keep]
     scene = VMDNNScene()
-    out = {}
+    out, reads, centroids = {}, {}, None
+    gestures = [s.gesture for s in tr.specs]
+    sets = [("recorded", "recorded"), ("own", "own"), ("n1", None)] + [(f"n1 with own {g}", g) for g in GROUPS]
+    if args.read:
+        sets += [(f"own with n1's {g}", f"n1:{g}") for g in GROUPS]
     try:
-        for name, group in [("recorded", "recorded"), ("own", "own"), ("n1", None)] + [
-            (f"n1 with own {g}", g) for g in GROUPS
-        ]:
+        for name, group in sets:
             t0 = time.perf_counter()
             images = tr.images if group == "recorded" else rerender(scene, tr, group)
             if group == "own":
@@ -99,12 +131,23 @@ def main() -> None:
                       f"mean {float(diff.float().mean()):.3f} grey levels")  # fmt: skip
             worst = np.abs(grasp_errors(model, ImageSet(images, tr.commands))).max(axis=1)
             out[name] = worst_joint_summary(worst)
+            read = ""
+            if args.read:
+                x = pfc_at_gesture_end(model, images)
+                if centroids is None:  # the recorded trials come first
+                    centroids = {g: x[[k == g for k in gestures]].mean(axis=0) for g in sorted(set(gestures))}
+                share, by = read_share(x, gestures, centroids)
+                reads[name] = {"pc_read": share, "by_gesture": by}
+                read = f"  read {share:5.1f} % " + " ".join(f"{g} {v:.0f}" for g, v in by.items())
             print(f"{name:22} worst joint {np.median(worst):6.2f}°  within {SLACK_DEG}° "
-                  f"{100 * (worst < SLACK_DEG).mean():5.1f} %  ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+                  f"{100 * (worst < SLACK_DEG).mean():5.1f} %{read}  ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
     finally:
         scene.close()
     path = args.run / "subject_probe.json"
-    path.write_text(json.dumps({"slack_deg": SLACK_DEG, "trials": len(keep), "sets": out}, indent=1))
+    result = {"slack_deg": SLACK_DEG, "trials": len(keep), "sets": out}
+    if args.read:
+        result["pfc_read_step50"] = reads
+    path.write_text(json.dumps(result, indent=1))
     print(f"wrote {path}")
 
 

@@ -24,6 +24,27 @@ def test_time_indices_move_only_the_gesture_phase():
     assert not torch.equal(gesture, torch.arange(GESTURE_STEPS).expand(500, -1))
 
 
+def test_time_warp_bends_the_gesture_phase_only():
+    """warp 0 is the plain jitter's stream; warp > 0 bends the gesture phase both ways, keeps its
+    ends, never runs time backwards and leaves the other phases alone; alone (jitter 0) it still warps."""
+    plain = time_indices(400, 120, 1.0, torch.Generator().manual_seed(3))
+    assert torch.equal(time_indices(400, 120, 1.0, torch.Generator().manual_seed(3), warp=0.0), plain)
+    bent = time_indices(400, 120, 1.0, torch.Generator().manual_seed(3), warp=0.3)
+    assert torch.equal(bent[:, GESTURE_STEPS:], plain[:, GESTURE_STEPS:])
+    g = bent[:, :GESTURE_STEPS]
+    assert (g.diff(dim=1) >= 0).all() and g.min() == 0 and g.max() == GESTURE_STEPS - 1
+    later = (g < plain[:, :GESTURE_STEPS]).any(dim=1)  # w > 1: a frame shown later than unbent
+    earlier = (g > plain[:, :GESTURE_STEPS]).any(dim=1)  # w < 1
+    assert later.float().mean() > 0.3 and earlier.float().mean() > 0.3
+    only = time_indices(50, 120, 0.0, torch.Generator().manual_seed(0), warp=0.3)[:, :GESTURE_STEPS]
+    ident = torch.arange(GESTURE_STEPS).expand(50, -1)
+    assert not torch.equal(only, ident) and (only[:, [0, -1]] == ident[:, [0, -1]]).all()
+    x = torch.randint(0, 256, (2, 120, 48, 64), dtype=torch.uint8)
+    assert not torch.equal(jitter(x, 0.0, torch.Generator().manual_seed(0), warp=0.3), to_float_images(x, "cpu"))
+    with pytest.raises(VMDNNError, match="warp must be in 0..1"):
+        TrainConfig(warp=1.5)
+
+
 def test_jitter_is_seeded_and_keeps_the_frames_of_the_other_phases():
     x = torch.randint(0, 256, (3, 120, 48, 64), dtype=torch.uint8)
     assert torch.equal(jitter(x, 0.0, torch.Generator().manual_seed(0)), to_float_images(x, "cpu"))

@@ -195,7 +195,7 @@ def test_rehearsal_and_jitter(tr):
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0, "donors": "none",
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -231,6 +231,17 @@ def test_pfc_noise_option(tr):
     assert train_run.recipe_of(out)["pfc_noise"] == 0.05
     r = vmdnn("train", "-c", "cnn-slow", *TINY, "--out", "bad", "--pfc-noise", "-1")
     assert r.exit_code != 0 and "Traceback" not in r.output and "pfc_noise must be >= 0" in r.output, r.output
+
+
+def test_time_warp_option(tr):
+    """--warp is noted, recorded in config.json and kept by DAgger rounds; out of 0..1 is one line."""
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--warp", "0.3", "--rehearse", "none")
+    assert r.exit_code == 0 and "time warp 0.3: each drawn trial's gesture phase bent in time by an exponent in 0.77..1.30" in r.output, r.output
+    out = tr / "runs" / "cnn-fast"
+    assert json.loads((out / "config.json").read_text())["train"]["warp"] == 0.3
+    assert train_run.recipe_of(out)["warp"] == 0.3
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--warp", "2")
+    assert r.exit_code != 0 and "Traceback" not in r.output and "warp must be in 0..1" in r.output, r.output
 
 
 def test_cued_rehearsal(tr):

@@ -8,7 +8,10 @@ gesture phase the way people vary, without changing what the trial teaches:
 - time: the gesture-phase frames (steps 1-50, head and arms at home, so the teaching signal there
   does not depend on them) are replayed later or earlier by a few steps and slower or faster; frames
   before the first show the first (the rest pose), frames past the phase's end are dropped;
-- light: a per-trial contrast and brightness change of the whole sequence.
+- light: a per-trial contrast and brightness change of the whole sequence;
+- warp (TrainConfig.warp, off by default): the gesture phase's time axis bent by an exponent
+  w in [1 / (1 + warp), 1 + warp] (log-uniform): w > 1 lingers at the start and hurries the end,
+  w < 1 the reverse, so the shape of a performance's time course varies, not only its pace.
 
 `ScreenDonors` (TrainConfig.swap) pastes another performance of the same gesture, by another
 subject or take, over a drawn trial's screen during the gesture phase: a network that fits 198
@@ -41,25 +44,30 @@ def _uniform(n: int, lo: float, hi: float, g: torch.Generator) -> torch.Tensor:
     return lo + (hi - lo) * torch.rand(n, generator=g)
 
 
-def time_indices(n: int, n_steps: int, strength: float, g: torch.Generator) -> torch.Tensor:
-    """(n, n_steps) source step of every step: the gesture phase delayed and stretched, the rest kept."""
+def time_indices(n: int, n_steps: int, strength: float, g: torch.Generator, warp: float = 0.0) -> torch.Tensor:
+    """(n, n_steps) source step of every step: the gesture phase delayed, stretched and (with `warp`)
+    bent, the rest kept. The warp is drawn after the rest, so warp 0 keeps the random stream."""
     steps = torch.arange(n_steps, dtype=torch.float32).expand(n, n_steps)
     delay = torch.round(_uniform(n, -MAX_LEAD * strength, MAX_DELAY * strength, g))[:, None]
     pace = torch.exp(_uniform(n, -1.0, 1.0, g) * torch.log1p(torch.tensor(MAX_STRETCH * strength)))[:, None]
     k = min(GESTURE_STEPS, n_steps)
-    src = torch.round((steps[:, :k] - delay) / pace).clamp(0, k - 1)
-    return torch.cat([src, steps[:, k:]], dim=1).long()
+    src = ((steps[:, :k] - delay) / pace).clamp(0, k - 1)
+    if warp > 0:
+        w = torch.exp(_uniform(n, -1.0, 1.0, g) * torch.log1p(torch.tensor(float(warp))))[:, None]
+        src = (k - 1) * (src / (k - 1)) ** w
+    return torch.cat([torch.round(src), steps[:, k:]], dim=1).long()
 
 
-def jitter(images: torch.Tensor, strength: float, g: torch.Generator) -> torch.Tensor:
-    """uint8 (B, T, H, W) -> the model's input, float (B, T, 1, H, W) in [-1, 1], re-timed and re-lit.
+def jitter(images: torch.Tensor, strength: float, g: torch.Generator, warp: float = 0.0) -> torch.Tensor:
+    """uint8 (B, T, H, W) -> the model's input, float (B, T, 1, H, W) in [-1, 1], re-timed and re-lit
+    (and, with `warp`, its gesture phase time-warped; see the module's docstring).
 
-    With strength 0 it equals `training.to_float_images(images)`.
+    With strength 0 and warp 0 it equals `training.to_float_images(images)`.
     """
     B, T = images.shape[:2]
-    if strength <= 0:
+    if strength <= 0 and warp <= 0:
         return images.float().div_(127.5).sub_(1.0).unsqueeze(2)
-    src = time_indices(B, T, strength, g)
+    src = time_indices(B, T, strength, g, warp)
     x = images[torch.arange(B)[:, None], src].float()  # (B, T, H, W): the re-timed sequence
     contrast = 1.0 + _uniform(B, -MAX_CONTRAST * strength, MAX_CONTRAST * strength, g)
     brightness = _uniform(B, -MAX_BRIGHTNESS * strength, MAX_BRIGHTNESS * strength, g)

@@ -48,6 +48,10 @@ class TrainConfig:
     """Strength (0..1) of the image augmentation `augment.jitter`: each drawn trial's gesture is
     replayed up to 6 steps later and 30 % slower or faster, with its contrast and brightness changed
     (not in the paper, see docs/training.md; 0: off)."""
+    warp: float = 0.0
+    """Time warp (0..1) of each drawn trial's gesture phase beside the jitter: its time axis bent by
+    an exponent in [1 / (1 + warp), 1 + warp], so a performance lingers at its start and hurries its
+    end or the reverse (`augment.time_indices`; not in the paper, see docs/training.md; 0: off)."""
     swap: float = 0.5
     """Chance that a drawn trial's screen during the gesture phase shows another performance of its
     gesture (a pretrain clip or another TR trial's, any training subject; `augment.ScreenDonors`),
@@ -105,7 +109,7 @@ class TrainConfig:
             raise VMDNNError(f"train config: lr must be > 0, got {self.lr}")
         if not self.attend_weight > 0:
             raise VMDNNError(f"train config: attend_weight must be > 0, got {self.attend_weight}")
-        for name in ("augment", "jitter", "swap"):
+        for name in ("augment", "jitter", "swap", "warp"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
         if self.gesture_loss < 0:

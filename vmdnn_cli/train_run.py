@@ -200,6 +200,7 @@ def prepare_training(
     gesture_loss: float | None = None,
     pfc_noise: float | None = None,
     donors: str | Path | list | None = None,
+    warp: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -226,7 +227,7 @@ def prepare_training(
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
                      ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch),
-                     ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise))
+                     ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -263,6 +264,9 @@ def prepare_training(
         notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials")
     if cfg.jitter > 0:
         notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
+    if cfg.warp > 0:
+        notes.append(f"time warp {cfg.warp:g}: each drawn trial's gesture phase bent in time by an exponent in "
+                     f"{1 / (1 + cfg.warp):.2f}..{1 + cfg.warp:.2f}")  # fmt: skip
     if cfg.pfc_noise > 0:
         notes.append(f"PFC noise {cfg.pfc_noise:g}: PFC's state kicked by Gaussian noise at every training step")
     if cfg.ema > 0:
@@ -476,6 +480,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["ema"] = train_cfg.get("ema", 0.0)
     options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
     options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)
+    options["warp"] = train_cfg.get("warp", 0.0)
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"

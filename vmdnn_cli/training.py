@@ -455,7 +455,7 @@ def train(
         """Cross-entropy of the gesture read from n gesture phases drawn from the donors, summed
         over their steps, averaged over the n (pretraining's objective, `pretrain_vision`)."""
         rows = torch.randint(0, gesture_phases.shape[0], (n,), generator=g)
-        logits = reader(jitter(gesture_phases[rows], cfg.jitter, g).to(device))  # (n, 50, 4)
+        logits = reader(jitter(gesture_phases[rows], cfg.jitter, g, cfg.warp).to(device))  # (n, 50, 4)
         y = gesture_ids[rows].to(device)
         T = logits.shape[1]
         ce = F.cross_entropy(logits.reshape(n * T, -1), y.repeat_interleave(T), reduction="sum") / n
@@ -468,7 +468,7 @@ def train(
             raw = screens.paste(raw, idx, cfg.swap, g)
         if screens is not None and cfg.stretch > 0:
             raw = screens.stretch(raw, idx, cfg.stretch, g)
-        x = jitter(raw, cfg.jitter, g).to(device)  # (B, T, 1, H, W)
+        x = jitter(raw, cfg.jitter, g, cfg.warp).to(device)  # (B, T, 1, H, W)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         noise = None
         if cfg.pfc_noise > 0:  # PFC's state kicked each step (TrainConfig.pfc_noise)
@@ -547,7 +547,7 @@ def pretrain_vision(
     named = [(n, p) for n, p in classifier.named_parameters() if n.startswith(trained)]
 
     def batch_loss(idx: torch.Tensor, epoch: int) -> tuple[torch.Tensor, dict]:
-        x = jitter(clips[idx], cfg.jitter, _draw_generator(cfg, idx, epoch)).to(device)
+        x = jitter(clips[idx], cfg.jitter, _draw_generator(cfg, idx, epoch), cfg.warp).to(device)
         logits = classifier(x)  # (B, T, 4)
         y = labels[idx].to(device)
         B, T = logits.shape[:2]

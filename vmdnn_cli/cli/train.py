@@ -134,6 +134,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        warp: Annotated[
+            float | None,
+            typer.Option(
+                help="Time warp 0..1: each drawn trial's gesture phase bent in time by an exponent in "
+                "1/(1+W)..1+W (default: the recipe's, 0 = off).",
+                show_default=False,
+            ),
+        ] = None,
         swap: Annotated[
             float | None,
             typer.Option(
@@ -227,6 +235,7 @@ def register(app: typer.Typer) -> None:
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
                 donors=donors,
+                warp=warp,
             )
             for note in job.notes:
                 say(note)

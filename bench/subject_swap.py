@@ -1,0 +1,97 @@
+"""Diagnostic: which of the novel subject's traits cost SUB closed loop? n1 with one group of traits given back.
+
+    python bench/subject_swap.py runs/mstnn-slow [--trials 200] [--groups body look timing motion]
+
+SUB is TR's 200 configurations with the novel subject `n1` on the screen (DESIGN.md, splits), so
+SUB trial i and TR trial i differ only in who gestures. This rolls the run out closed loop on the
+SUB configurations (the eval's specs, seed 0) once as they are and once per `--groups` entry with n1
+given the traits of that group from TR trial i's own training subject (the groups of
+bench/subject_probe.py: `look` clothing, skin, hair, wall, sleeve; `body` height, shoulders, arms,
+head, x offset; `timing` warp, peak, hold, end, start offset; `motion` amplitude, jitter, hand).
+The same network and layouts each time, so the difference is that group of n1's traits. Prints
+success, confusions (of all trials) and failure reasons per set, and per gesture; writes
+`<run>/subject_swap.json`. The fourteenth session's finding is in docs/evaluation.md, item 20.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from subject_probe import GROUPS
+
+
+def main() -> None:
+    from vmdnn_cli.rollout import BATCH_SIZE, rollout_batch
+    from vmdnn_cli.scene import VMDNNScene
+    from vmdnn_cli.splits import make_split
+    from vmdnn_cli.subjects import SUBJECTS, get_subject
+    from vmdnn_cli.training import load_model
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--groups", nargs="+", default=list(GROUPS), choices=list(GROUPS))
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    model, _ = load_model(a.run / "model.pt")
+    model.eval()
+    sub, tr = make_split("sub")[: a.trials], make_split("tr")[: a.trials]
+    n1 = get_subject("n1")
+
+    def with_own(group: str):
+        """SUB's specs with n1 given TR trial i's subject's traits of `group` (registered in-process)."""
+        specs = []
+        for s, t in zip(sub, tr, strict=True):
+            name = f"n1~{t.subject}~{group}"
+            if name not in SUBJECTS:
+                own = get_subject(t.subject)
+                SUBJECTS[name] = dataclasses.replace(n1, name=name, **{k: getattr(own, k) for k in GROUPS[group]})
+            specs.append(dataclasses.replace(s, subject=name))
+        return specs
+
+    sets = [("n1", sub)] + [(f"n1 with own {g}", with_own(g)) for g in a.groups]
+    envs = [VMDNNScene() for _ in range(BATCH_SIZE)]
+    out = {"run": str(a.run), "trials": len(sub), "sets": {}}
+    try:
+        for name, specs in sets:
+            t0, verdicts = time.perf_counter(), []
+            for k in range(0, len(specs), BATCH_SIZE):
+                verdicts += [r.verdict for r in rollout_batch(model, envs, specs[k : k + BATCH_SIZE])]
+            ok = [v.success for v in verdicts]
+            by = collections.defaultdict(list)
+            for s, v in zip(specs, verdicts):
+                by[s.gesture].append(v)
+            row = {
+                "success_pct": round(100.0 * sum(ok) / len(ok), 1),
+                "confusions": sum(v.confusion for v in verdicts),
+                "reasons": dict(collections.Counter(v.reason for v in verdicts if not v.success)),
+                "by_gesture": {
+                    g: {"success_pct": round(100.0 * sum(v.success for v in vs) / len(vs), 1), "confusions": sum(v.confusion for v in vs)}
+                    for g, vs in sorted(by.items())
+                },
+                "success": ok,
+                "seconds": round(time.perf_counter() - t0, 1),
+            }
+            out["sets"][name] = row
+            gestures = " ".join(f"{g} {r['success_pct']:.0f}/{r['confusions']}" for g, r in row["by_gesture"].items())
+            print(f"{name:20} {row['success_pct']:5.1f} % of {len(ok)}, {row['confusions']:3d} confusions "
+                  f"(by gesture success/confusions: {gestures}) ({row['seconds']:.0f} s)", flush=True)  # fmt: skip
+    finally:
+        for env in envs:
+            env.close()
+    path = a.run / "subject_swap.json"
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
