@@ -1,6 +1,6 @@
 """Diagnostic: which of the novel subject's traits cost SUB closed loop? n1 with one group of traits given back.
 
-    python bench/subject_swap.py runs/mstnn-slow [--trials 200] [--groups body look timing motion]
+    python bench/subject_swap.py runs/mstnn-slow [--trials 200] [--groups body look timing motion] [--others]
 
 SUB is TR's 200 configurations with the novel subject `n1` on the screen (DESIGN.md, splits), so
 SUB trial i and TR trial i differ only in who gestures. This rolls the run out closed loop on the
@@ -8,7 +8,10 @@ SUB configurations (the eval's specs, seed 0) once as they are and once per `--g
 given the traits of that group from TR trial i's own training subject (the groups of
 bench/subject_probe.py: `look` clothing, skin, hair, wall, sleeve; `body` height, shoulders, arms,
 head, x offset; `timing` warp, peak, hold, end, start offset; `motion` amplitude, jitter, hand).
-The same network and layouts each time, so the difference is that group of n1's traits. Prints
+The same network and layouts each time, so the difference is that group of n1's traits. With
+`--others` also TR itself, TR with another take of each trial's own subject (the spec's seed moved
+by one: the take's pace, amplitude and jitter drawn anew) and TR with another training subject (the
+next of s1..s7): does any performance the network was not trained on cost what n1 costs? Prints
 success, confusions (of all trials) and failure reasons per set, and per gesture; writes
 `<run>/subject_swap.json`. The fourteenth session's finding is in docs/evaluation.md, item 20.
 """
@@ -33,13 +36,14 @@ def main() -> None:
     from vmdnn_cli.rollout import BATCH_SIZE, rollout_batch
     from vmdnn_cli.scene import VMDNNScene
     from vmdnn_cli.splits import make_split
-    from vmdnn_cli.subjects import SUBJECTS, get_subject
+    from vmdnn_cli.subjects import SUBJECTS, TRAINING_SUBJECTS, get_subject
     from vmdnn_cli.training import load_model
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path)
     ap.add_argument("--trials", type=int, default=200)
-    ap.add_argument("--groups", nargs="+", default=list(GROUPS), choices=list(GROUPS))
+    ap.add_argument("--groups", nargs="*", default=list(GROUPS), choices=list(GROUPS))
+    ap.add_argument("--others", action="store_true", help="also TR, TR with another take, TR with another training subject")
     a = ap.parse_args()
     torch.set_num_threads(1)
     model, _ = load_model(a.run / "model.pt")
@@ -59,6 +63,13 @@ def main() -> None:
         return specs
 
     sets = [("n1", sub)] + [(f"n1 with own {g}", with_own(g)) for g in a.groups]
+    if a.others:
+        nxt = {s: TRAINING_SUBJECTS[(k + 1) % len(TRAINING_SUBJECTS)] for k, s in enumerate(TRAINING_SUBJECTS)}
+        sets += [
+            ("TR", tr),
+            ("TR, another take", [dataclasses.replace(t, seed=t.seed + 1) for t in tr]),
+            ("TR, another subject", [dataclasses.replace(t, subject=nxt[t.subject]) for t in tr]),
+        ]
     envs = [VMDNNScene() for _ in range(BATCH_SIZE)]
     out = {"run": str(a.run), "trials": len(sub), "sets": {}}
     try:
@@ -88,7 +99,7 @@ def main() -> None:
     finally:
         for env in envs:
             env.close()
-    path = a.run / "subject_swap.json"
+    path = a.run / ("subject_swap_others.json" if a.others and not a.groups else "subject_swap.json")
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {path}")
 
