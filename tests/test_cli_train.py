@@ -315,6 +315,10 @@ def test_donors_join_the_screen_swap(tr):
     ):
         r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--rehearse", "none", *args)
         assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, (args, r.output)
+    for p in (tr / "data" / "pretrain").glob("gesture_*.mcap"):  # without the pretrain clips: said so
+        p.unlink()
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--rehearse", "none", "--donors", "data/virtual")
+    assert r.exit_code != 0 and "--donors needs the pretrain split's gesture clips" in r.output, r.output
 
 
 def test_gesture_loss_keeps_pretraining_on(tr):

@@ -285,6 +285,9 @@ def prepare_training(
             cfg = replace(cfg, **{name: 0.0})
     wanted = [name for name, _, _ in needs_clips if getattr(cfg, name) > 0]
     extra = donor_folders(donors)
+    if extra and not has_clips:
+        raise VMDNNError(f"--donors needs the pretrain split's gesture clips in {clips_folder} beside them; "
+                         "collect them with `vmdnn collect --split pretrain`")  # fmt: skip
     if extra and not (cfg.swap > 0 or cfg.gesture_loss > 0):
         raise VMDNNError("--donors: the clips are pasted by the screen swap or read by the gesture loss; "
                          "both are off (give --swap or --gesture-loss above 0)")  # fmt: skip
