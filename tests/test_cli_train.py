@@ -222,26 +222,25 @@ def test_weight_average_option(tr):
     assert r.exit_code != 0 and "Traceback" not in r.output and "ema must be in 0..1" in r.output, r.output
 
 
-def test_pfc_noise_option(tr):
-    """--pfc-noise is noted, recorded in config.json and kept by DAgger rounds; a negative std is one line."""
-    r = vmdnn("train", "-c", "cnn-slow", *TINY, "--pfc-noise", "0.05", "--rehearse", "none")
-    assert r.exit_code == 0 and "PFC noise 0.05: PFC's state kicked" in r.output, r.output
-    out = tr / "runs" / "cnn-slow"
-    assert json.loads((out / "config.json").read_text())["train"]["pfc_noise"] == 0.05
-    assert train_run.recipe_of(out)["pfc_noise"] == 0.05
-    r = vmdnn("train", "-c", "cnn-slow", *TINY, "--out", "bad", "--pfc-noise", "-1")
-    assert r.exit_code != 0 and "Traceback" not in r.output and "pfc_noise must be >= 0" in r.output, r.output
-
-
-def test_time_warp_option(tr):
-    """--warp is noted, recorded in config.json and kept by DAgger rounds; out of 0..1 is one line."""
-    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--warp", "0.3", "--rehearse", "none")
-    assert r.exit_code == 0 and "time warp 0.3: each drawn trial's gesture phase bent in time by an exponent in 0.77..1.30" in r.output, r.output
-    out = tr / "runs" / "cnn-fast"
-    assert json.loads((out / "config.json").read_text())["train"]["warp"] == 0.3
-    assert train_run.recipe_of(out)["warp"] == 0.3
-    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--warp", "2")
-    assert r.exit_code != 0 and "Traceback" not in r.output and "warp must be in 0..1" in r.output, r.output
+@pytest.mark.parametrize(
+    "condition, option, value, key, note, bad, message",
+    [
+        ("cnn-slow", "--pfc-noise", 0.05, "pfc_noise", "PFC noise 0.05: PFC's state kicked", "-1",
+         "pfc_noise must be >= 0"),
+        ("cnn-fast", "--warp", 0.3, "warp",
+         "time warp 0.3: each drawn trial's gesture phase bent in time by an exponent in 0.77..1.30", "2",
+         "warp must be in 0..1"),
+    ],
+)  # fmt: skip
+def test_recipe_option_is_noted_recorded_and_kept(tr, condition, option, value, key, note, bad, message):
+    """--pfc-noise, --warp: noted, recorded in config.json and kept by DAgger rounds; a bad value is one line."""
+    r = vmdnn("train", "-c", condition, *TINY, option, str(value), "--rehearse", "none")
+    assert r.exit_code == 0 and note in r.output, r.output
+    out = tr / "runs" / condition
+    assert json.loads((out / "config.json").read_text())["train"][key] == value
+    assert train_run.recipe_of(out)[key] == value
+    r = vmdnn("train", "-c", condition, *TINY, "--out", "bad", option, bad)
+    assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
 
 
 def test_cued_rehearsal(tr):
