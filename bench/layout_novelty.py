@@ -40,12 +40,12 @@ def tr_layouts(seed: int) -> list[tuple[tuple[float, float], tuple[float, float]
     return sorted({tuple((o.x, o.y) for o in s.objects) for s in make_split("tr", seed)})
 
 
-def novelty(spec: dict, layouts) -> tuple[float, float]:
-    """(layout distance, target distance) in cm of one trial spec to the nearest TR layout / position."""
+def novelty(spec: dict, layouts, positions) -> tuple[float, float]:
+    """(layout distance, target distance) in cm of one trial spec to the nearest TR layout / TR object
+    position (`positions`: every centre in `layouts`)."""
     a, b = (_xy(o) for o in spec["objects"])
     target = _xy(spec["objects"][spec["target"]])
     layout = min(min(max(_d(a, p), _d(b, q)), max(_d(a, q), _d(b, p))) for p, q in layouts)
-    positions = {p for pair in layouts for p in pair}
     return 100 * layout, 100 * min(_d(target, p) for p in positions)
 
 
@@ -77,7 +77,10 @@ def main() -> None:
         except (OSError, ValueError) as e:
             sys.exit(f"error: {path}: {e}")
         seed = int(ev.get("seed", 0))
-        layouts = layouts_of.setdefault(seed, tr_layouts(seed))
+        if seed not in layouts_of:
+            layouts = tr_layouts(seed)
+            layouts_of[seed] = layouts, {p for pair in layouts for p in pair}
+        layouts, positions = layouts_of[seed]
         per_run = {}
         for split in SPLITS:
             bins = [collections.Counter() for _ in range(len(edges) + 1)]
@@ -85,7 +88,7 @@ def main() -> None:
             for t in ev["per_trial"]:
                 if t["split"] != split:
                     continue
-                layout, target = novelty(t["spec"], layouts)
+                layout, target = novelty(t["spec"], layouts, positions)
                 k = sum(layout >= e for e in edges)
                 for c in (bins[k], pooled[split][k]):
                     c["n"] += 1

@@ -21,15 +21,15 @@ import json
 import sys
 from pathlib import Path
 
-GESTURES = ("left", "right", "tall", "long")
+from vmdnn_cli.analysis import target_side
+from vmdnn_cli.spec import GESTURES, TrialSpec
 
 
-def wrong_box(spec: dict) -> str:
+def wrong_box(spec: TrialSpec) -> str:
     """"->tall" / "->long" (side gestures) or "->left" / "->right" (type gestures): where a confusion went."""
-    target, other = spec["objects"][spec["target"]], spec["objects"][1 - spec["target"]]
-    if spec["gesture"] in ("left", "right"):
-        return "->" + other["kind"]
-    return "->" + ("left" if other["y"] > target["y"] else "right")  # +y is the robot's left
+    if spec.gesture in ("left", "right"):
+        return "->" + spec.objects[1 - spec.target].kind
+    return "->" + ("right" if target_side(spec) == "left" else "left")  # the other box's side
 
 
 def tally(per_trial: list[dict], split: str) -> dict[str, collections.Counter]:
@@ -37,7 +37,7 @@ def tally(per_trial: list[dict], split: str) -> dict[str, collections.Counter]:
     for t in per_trial:
         if t["split"] != split or t["spec"].get("gesture") not in out:
             continue
-        key = "ok" if t["success"] else (wrong_box(t["spec"]) if t["confusion"] else "miss")
+        key = "ok" if t["success"] else (wrong_box(TrialSpec.from_dict(t["spec"])) if t["confusion"] else "miss")
         out[t["spec"]["gesture"]][key] += 1
     return out
 
