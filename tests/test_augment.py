@@ -120,3 +120,29 @@ def test_stretch_scales_the_screen_picture_about_the_figure_base():
     assert donors.stretch(x, rows, 0.0, torch.Generator().manual_seed(0)) is x
     with pytest.raises(VMDNNError, match="stretch must be in 0..0.5"):
         TrainConfig(stretch=0.6)
+
+
+def test_scale_keeps_the_figure_s_proportions_and_base():
+    clips = torch.stack([rest_view().expand(GESTURE_STEPS, -1, -1).clone() for _ in range(2)])
+    clips[0, ::2, 10:20, 16:24] = 30
+    donors = ScreenDonors(clips, torch.tensor([0, 1]), row_gestures=torch.tensor([0, -1]), rest_frame=rest_view())
+    x = torch.full((3, 120, 48, 64), 200, dtype=torch.uint8)
+    x[:, :, 4:20, 12:28] = 30  # a 16 x 16 figure standing on the edge (rows 4-19)
+    x[:, :, 40:] = 33
+    rows = torch.tensor([0, 0, 1])
+    out = donors.scale(x, rows, 0.5, torch.Generator().manual_seed(3))
+    f = 1.0 + 0.5 * (2.0 * torch.rand(3, 1, generator=torch.Generator().manual_seed(3)) - 1.0)
+    for b in (0, 1):
+        dark = out[b, 0, :40] < 115
+        height, width = int(dark.any(dim=1).sum()), int(dark.any(dim=0).sum())
+        assert abs(height - 16 * f[b, 0]) <= 1.0 and abs(width - 16 * f[b, 0]) <= 1.0  # one factor for both
+        assert dark[19].any() and not dark[20:40].any()  # still standing on the table edge
+    assert abs(f[0, 0] - f[1, 0]) > 0.05  # each drawn trial its own factor
+    assert torch.equal(out[2], x[2]) and torch.equal(out[:, GESTURE_STEPS:], x[:, GESTURE_STEPS:])
+    assert torch.equal(out[:, :, 22:], x[:, :, 22:])
+    # the same factors as a stretch drawn with equal width and height
+    same = donors._resample(x, rows, f.expand(-1, 2))
+    assert torch.equal(out, same)
+    assert donors.scale(x, rows, 0.0, torch.Generator().manual_seed(0)) is x
+    with pytest.raises(VMDNNError, match="scale must be in 0..0.5"):
+        TrainConfig(scale=0.51)

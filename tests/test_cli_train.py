@@ -194,7 +194,7 @@ def test_rehearsal_and_jitter(tr):
     # more epochs on the run (DAgger rounds) keep its recipe
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
-        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "ema": 0.0,
+        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "ema": 0.0,
         "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
@@ -267,6 +267,13 @@ def test_screen_swap(tr):
     assert train_run.recipe_of(tr / "stretched")["stretch"] == 0.15
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.7")
     assert r.exit_code != 0 and "stretch must be in 0..0.5" in r.output
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "scaled", "--swap", "0", "--scale", "0.12",
+              "--rehearse", "none")  # fmt: skip
+    assert r.exit_code == 0 and "screen scale: each drawn trial's screen picture 0.88-1.12 times its size" in r.output, r.output
+    assert "screen swap" not in r.output and "screen stretch" not in r.output
+    assert train_run.recipe_of(tr / "scaled")["scale"] == 0.12
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale", "-0.1")
+    assert r.exit_code != 0 and "scale must be in 0..0.5" in r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "1.5")
     assert r.exit_code != 0 and "swap must be in 0..1" in r.output
     # on by default (0.5) when the clips are there, off in the paper recipe
@@ -285,6 +292,8 @@ def test_screen_swap(tr):
     assert r.exit_code != 0 and "--swap needs the pretrain split's gesture clips" in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.1")
     assert r.exit_code != 0 and "--stretch needs the pretrain split's gesture clips" in r.output, r.output
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale", "0.1")
+    assert r.exit_code != 0 and "--scale needs the pretrain split's gesture clips" in r.output, r.output
 
 
 def test_donors_join_the_screen_swap(tr):

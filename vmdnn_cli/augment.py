@@ -18,6 +18,7 @@ subject or take, over a drawn trial's screen during the gesture phase: a network
 trials can otherwise key its arm plan to which clip played with which layout (docs/training.md).
 `ScreenDonors.stretch` (TrainConfig.stretch) scales the screen's picture about the figure's base,
 width and height apart: people differ in build (the novel subject is shorter and broader).
+`ScreenDonors.scale` (TrainConfig.scale) scales it with one factor, proportions kept: people differ in height.
 
 Every draw is seeded by the caller's generator, so an epoch is reproducible.
 
@@ -136,10 +137,22 @@ class ScreenDonors:
         screen of steps 1..50 scaled about the figure's base (`self.base`) by a width and a height
         factor drawn in 1 +- `amount` (drawn with `g`, for every row, so the stream does not depend
         on the rows)."""
-        B, T, H, W = images.shape
-        factors = 1.0 + amount * (2.0 * torch.rand(B, 2, generator=g) - 1.0)  # (B, 2): width, height
+        factors = 1.0 + amount * (2.0 * torch.rand(images.shape[0], 2, generator=g) - 1.0)  # (B, 2): width, height
+        return images if amount <= 0 else self._resample(images, rows, factors)
+
+    def scale(self, images: torch.Tensor, rows: torch.Tensor, amount: float, g: torch.Generator) -> torch.Tensor:
+        """As `stretch`, with one factor for the width and the height, drawn in 1 +- `amount`: the
+        figure grows or shrinks about its base, the way a taller or shorter person stands there
+        (`subjects.Subject.height` scales the drawn figure alike), and keeps its proportions."""
+        factor = 1.0 + amount * (2.0 * torch.rand(images.shape[0], 1, generator=g) - 1.0)  # (B, 1)
+        return images if amount <= 0 else self._resample(images, rows, factor.expand(-1, 2))
+
+    def _resample(self, images: torch.Tensor, rows: torch.Tensor, factors: torch.Tensor) -> torch.Tensor:
+        """The screen of steps 1..50 of every row with a gesture scaled about `self.base` by its
+        (width, height) `factors` (B, 2); the rest of the image and the other rows kept."""
+        _, T, H, W = images.shape
         keep = [b for b, row in enumerate(rows.tolist()) if int(self.row_gestures[row]) >= 0]
-        if amount <= 0 or not keep:
+        if not keep:
             return images
         n = min(GESTURE_STEPS, T)
         cx, cy = self.base

@@ -60,6 +60,11 @@ class TrainConfig:
     """Largest relative change (0..0.5) of the width and the height of the screen's picture during
     the gesture phase, drawn apart for each drawn trial (`augment.ScreenDonors.stretch`, needs the
     pretrain gesture clips like `swap`; not in the paper, see docs/training.md; 0: off)."""
+    scale: float = 0.0
+    """Largest relative change (0..0.5) of the screen picture's size during the gesture phase, one
+    factor for its width and height drawn in 1 +- scale for each drawn trial, about the figure's
+    base (`augment.ScreenDonors.scale`: a taller or shorter person, proportions kept; needs the
+    pretrain gesture clips like `swap`; not in the paper, see docs/training.md; 0: off)."""
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
@@ -118,8 +123,9 @@ class TrainConfig:
             raise VMDNNError(f"train config: pfc_noise must be >= 0, got {self.pfc_noise}")
         if not 0 <= self.ema < 1:
             raise VMDNNError(f"train config: ema must be in 0..1 (below 1), got {self.ema}")
-        if not 0 <= self.stretch <= 0.5:
-            raise VMDNNError(f"train config: stretch must be in 0..0.5, got {self.stretch}")
+        for name in ("stretch", "scale"):
+            if not 0 <= getattr(self, name) <= 0.5:
+                raise VMDNNError(f"train config: {name} must be in 0..0.5, got {getattr(self, name)}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
 

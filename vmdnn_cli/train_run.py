@@ -196,6 +196,7 @@ def prepare_training(
     freeze_vision: bool | None = None,
     swap: float | None = None,
     stretch: float | None = None,
+    scale: float | None = None,
     ema: float | None = None,
     gesture_loss: float | None = None,
     pfc_noise: float | None = None,
@@ -226,7 +227,7 @@ def prepare_training(
         k: v
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
-                     ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch),
+                     ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch), ("scale", scale),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp))
         if v is not None
     }
@@ -276,7 +277,7 @@ def prepare_training(
     # the settings that need the pretrain gesture clips: a recipe's default turns itself off without
     # them (with a note), an explicit option is refused by screen_donors
     needs_clips = (("swap", swap, "screen swap"), ("stretch", stretch, "screen stretch"),
-                   ("gesture_loss", gesture_loss, "gesture loss"))  # fmt: skip
+                   ("scale", scale, "screen scale"), ("gesture_loss", gesture_loss, "gesture loss"))  # fmt: skip
     has_clips = _holds(clips_folder, "gesture")
     for name, given, label in needs_clips:
         if getattr(cfg, name) > 0 and given is None and not has_clips:
@@ -299,6 +300,10 @@ def prepare_training(
         if cfg.stretch > 0:
             notes.append(f"screen stretch: each drawn trial's screen picture {1 - cfg.stretch:g}-{1 + cfg.stretch:g} "
                          f"times as wide and, apart, as high, about the figure's base (column {screens.base[0]:.1f}, "
+                         f"row {screens.base[1]:.0f})")  # fmt: skip
+        if cfg.scale > 0:
+            notes.append(f"screen scale: each drawn trial's screen picture {1 - cfg.scale:g}-{1 + cfg.scale:g} "
+                         f"times its size, proportions kept, about the figure's base (column {screens.base[0]:.1f}, "
                          f"row {screens.base[1]:.0f})")  # fmt: skip
         if cfg.gesture_loss > 0:
             notes.append(f"gesture loss {cfg.gesture_loss:g}: pretraining's gesture reading (V_F, V_S, PFC's kernel, a head) "
@@ -352,7 +357,7 @@ def screen_donors(
     trials' own and those of the `extra` clip folders (--donors); every row's gesture id (-1 for the
     rehearsed pretrain grasps). The pretrain clips are required: their first frame (the bare table)
     tells where the screen ends (augment.screen_mask), their motion where the figure stands
-    (--stretch). `option` names the option in errors."""
+    (--stretch, --scale). `option` names the option in errors."""
     steps = PHASES["gesture"][1]
     if not _holds(clips_folder, "gesture"):
         raise VMDNNError(
@@ -480,6 +485,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["freeze_vision"] = train_cfg.get("freeze_vision", False)
     options["swap"] = train_cfg.get("swap", 0.0)
     options["stretch"] = train_cfg.get("stretch", 0.0)
+    options["scale"] = train_cfg.get("scale", 0.0)
     options["ema"] = train_cfg.get("ema", 0.0)
     options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
     options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)

@@ -429,7 +429,7 @@ def train(
     the same teaching signal (perturbed executions, perturb.py). Each time a trial is drawn, one of
     its alternates replaces its images with probability cfg.augment; an epoch costs the same.
     `screens`: other performances of each row's gesture, pasted with chance cfg.swap, and the
-    screen's picture stretched by up to cfg.stretch (augment.py).
+    screen's picture stretched by up to cfg.stretch and scaled by up to cfg.scale (augment.py).
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
     targets = _prepare_targets(targets, images)
@@ -468,6 +468,8 @@ def train(
             raw = screens.paste(raw, idx, cfg.swap, g)
         if screens is not None and cfg.stretch > 0:
             raw = screens.stretch(raw, idx, cfg.stretch, g)
+        if screens is not None and cfg.scale > 0:
+            raw = screens.scale(raw, idx, cfg.scale, g)
         x = jitter(raw, cfg.jitter, g, cfg.warp).to(device)  # (B, T, 1, H, W)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         noise = None

@@ -158,6 +158,15 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        scale: Annotated[
+            float | None,
+            typer.Option(
+                help="Largest relative change 0..0.5 of the screen picture's size during the gesture "
+                "phase, one factor for width and height (a taller or shorter person) drawn per drawn "
+                "trial (default: the recipe's, 0 = off).",
+                show_default=False,
+            ),
+        ] = None,
         gesture_loss: Annotated[
             float | None,
             typer.Option(
@@ -229,6 +238,7 @@ def register(app: typer.Typer) -> None:
                 jitter=jitter,
                 swap=swap,
                 stretch=stretch,
+                scale=scale,
                 ema=ema,
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
