@@ -22,18 +22,14 @@ import json
 import time
 from pathlib import Path
 
-import torch
-
 STILL = 1e-6  # amplitude of a still figure (the Subject needs a positive one)
 
 
 def main() -> None:
     from vmdnn_cli.analysis import target_side
-    from vmdnn_cli.rollout import BATCH_SIZE, rollout_batch
-    from vmdnn_cli.scene import VMDNNScene
+    from vmdnn_cli.rollout import RolloutPool, RolloutTask
     from vmdnn_cli.splits import make_split
     from vmdnn_cli.subjects import SUBJECTS, Subject, get_subject
-    from vmdnn_cli.training import load_model
 
     fields = {f.name for f in dataclasses.fields(Subject)} - {"name"}
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -45,9 +41,7 @@ def main() -> None:
         bad = [k for k in t.split("+") if k not in fields]
         if bad:
             ap.error(f"unknown Subject field(s) {', '.join(bad)}; expected some of {', '.join(sorted(fields))}")
-    torch.set_num_threads(1)
-    model, _ = load_model(a.run / "model.pt")
-    model.eval()
+    checkpoint = str(a.run / "model.pt")
     tr = make_split("tr")[: a.trials]
     n1 = get_subject("n1")
 
@@ -64,13 +58,11 @@ def main() -> None:
     for t in a.traits:
         keys = tuple(t.split("+"))
         sets.append((f"own still, n1's {t}", [dataclasses.replace(s, subject=still(s.subject, keys)) for s in tr]))
-    envs = [VMDNNScene() for _ in range(BATCH_SIZE)]
     out = {"run": str(a.run), "trials": len(tr), "sets": {}}
-    try:
+    with RolloutPool(1) as pool:  # in-process: the subjects registered above are seen
         for name, specs in sets:
-            t0, verdicts = time.perf_counter(), []
-            for k in range(0, len(specs), BATCH_SIZE):
-                verdicts += [r.verdict for r in rollout_batch(model, envs, specs[k : k + BATCH_SIZE])]
+            t0 = time.perf_counter()
+            verdicts = [r.verdict for r in pool.run([RolloutTask(checkpoint, s) for s in specs])]
             went = collections.Counter()
             for s, v in zip(specs, verdicts, strict=True):
                 side = target_side(s)
@@ -80,9 +72,6 @@ def main() -> None:
             out["sets"][name] = row
             print(f"{name:36} to the right {row['right']:3d}  to the left {row['left']:3d}  neither {row['neither']:3d}"
                   f"  of {len(specs)} ({row['seconds']:.0f} s)", flush=True)  # fmt: skip
-    finally:
-        for env in envs:
-            env.close()
     path = a.run / "still_figure.json"
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {path}")

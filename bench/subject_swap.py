@@ -28,18 +28,14 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).parent))
 from subject_probe import GROUPS
 
 
 def main() -> None:
-    from vmdnn_cli.rollout import BATCH_SIZE, rollout_batch
-    from vmdnn_cli.scene import VMDNNScene
+    from vmdnn_cli.rollout import RolloutPool, RolloutTask
     from vmdnn_cli.splits import make_split
     from vmdnn_cli.subjects import SUBJECTS, TRAINING_SUBJECTS, Subject, get_subject
-    from vmdnn_cli.training import load_model
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path)
@@ -50,9 +46,7 @@ def main() -> None:
                     help="also n1 given back one single trait at a time (a Subject field)")
     ap.add_argument("--others", action="store_true", help="also TR, TR with another take, TR with another training subject")
     a = ap.parse_args()
-    torch.set_num_threads(1)
-    model, _ = load_model(a.run / "model.pt")
-    model.eval()
+    checkpoint = str(a.run / "model.pt")
     sub, tr = make_split("sub")[: a.trials], make_split("tr")[: a.trials]
     n1 = get_subject("n1")
 
@@ -78,13 +72,11 @@ def main() -> None:
             ("TR, another take", [dataclasses.replace(t, seed=t.seed + 1) for t in tr]),
             ("TR, another subject", [dataclasses.replace(t, subject=nxt[t.subject]) for t in tr]),
         ]
-    envs = [VMDNNScene() for _ in range(BATCH_SIZE)]
     out = {"run": str(a.run), "trials": len(sub), "sets": {}}
-    try:
+    with RolloutPool(1) as pool:  # in-process: the subjects registered above are seen
         for name, specs in sets:
-            t0, verdicts = time.perf_counter(), []
-            for k in range(0, len(specs), BATCH_SIZE):
-                verdicts += [r.verdict for r in rollout_batch(model, envs, specs[k : k + BATCH_SIZE])]
+            t0 = time.perf_counter()
+            verdicts = [r.verdict for r in pool.run([RolloutTask(checkpoint, s) for s in specs])]
             ok = [v.success for v in verdicts]
             by = collections.defaultdict(list)
             for s, v in zip(specs, verdicts):
@@ -104,9 +96,6 @@ def main() -> None:
             gestures = " ".join(f"{g} {r['success_pct']:.0f}/{r['confusions']}" for g, r in row["by_gesture"].items())
             print(f"{name:20} {row['success_pct']:5.1f} % of {len(ok)}, {row['confusions']:3d} confusions "
                   f"(by gesture success/confusions: {gestures}) ({row['seconds']:.0f} s)", flush=True)  # fmt: skip
-    finally:
-        for env in envs:
-            env.close()
     path = a.run / ("subject_swap_others.json" if a.others and not a.groups
                     else "subject_swap_traits.json" if a.traits and not a.groups else "subject_swap.json")
     path.write_text(json.dumps(out, indent=2) + "\n")
