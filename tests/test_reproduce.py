@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 from vmdnn_cli.cli import app
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.reproduce import QUICK, get_plan, reproduce, stages
+from vmdnn_cli.results_page import write_results_page
 from vmdnn_cli.train_config import DaggerConfig
 from vmdnn_cli.training import load_checkpoint
 
@@ -67,3 +68,9 @@ def test_reproduce_runs_every_stage_then_resumes(tmp_path):
     assert [n for n, w in seen if w == "skip"] == stages(plan)[:-1]
     assert again["stages"]["train:mstnn-slow"]["seconds"] == state["stages"]["train:mstnn-slow"]["seconds"]
     assert Path(again["stages"]["results"]["files"][0]).exists()
+    # a page of another name beside it (--results) keeps its figures apart from this page's
+    other = write_results_page(replace(plan, results=tmp_path / "page" / "results-other.md"), again, page_only=True)
+    other_images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", other[0].read_text())
+    assert len(other_images) == len(images)
+    for rel in other_images:
+        assert rel.startswith("img/results-other/") and (tmp_path / "page" / rel).is_file(), rel

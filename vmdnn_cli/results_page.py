@@ -2,8 +2,9 @@
 
 Reads `<runs>/<condition>/{fit,eval}.json`, `<runs>/occlusion.json|png`, `<runs>/<condition>/analysis/`
 and the stage wall times of `<runs>/reproduce.json`; copies the figures next to the page
-(`<page dir>/img/results-<plan>/`) so the page renders wherever it is opened. Missing pieces are
-written as "not run" rows, never invented.
+(`<page dir>/img/results-<plan>/`, or `img/<page name>/` for a page named otherwise, so another
+page leaves the plan page's figures alone) so the page renders wherever it is opened. Missing
+pieces are written as "not run" rows, never invented.
 
     write_results_page(plan, state)   # -> [page path, figure paths...]
 """
@@ -149,7 +150,9 @@ def write_results_page(plan, state: dict, page_only: bool = False) -> list[Path]
     """Write plan.results (Markdown) and copy its figures beside it; returns the files written."""
     runs, page = Path(plan.runs), Path(plan.results)
     page.parent.mkdir(parents=True, exist_ok=True)
-    rel = Path("img") / f"results-{plan.name}"
+    # the plan's own page keeps img/results-<plan>/; another page (--results) gets img/<its stem>/,
+    # so writing it leaves the plan page's figures alone
+    rel = Path("img") / (f"results-{plan.name}" if page.stem == "results" else page.stem)
     img = page.parent / rel
     img.mkdir(parents=True, exist_ok=True)
     conditions = [c for c in CONDITIONS if c in plan.conditions]
