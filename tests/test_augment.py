@@ -146,3 +146,23 @@ def test_scale_keeps_the_figure_s_proportions_and_base():
     assert donors.scale(x, rows, 0.0, torch.Generator().manual_seed(0)) is x
     with pytest.raises(VMDNNError, match="scale must be in 0..0.5"):
         TrainConfig(scale=0.51)
+
+
+def test_scale_chance_scales_only_some_rows_and_keeps_the_stream():
+    clips = rest_view().expand(1, GESTURE_STEPS, -1, -1).clone()
+    donors = ScreenDonors(clips, torch.tensor([0]), row_gestures=torch.tensor([0]), rest_frame=rest_view())
+    x = torch.full((16, 120, 48, 64), 200, dtype=torch.uint8)
+    x[:, :, 4:20, 12:28] = 30  # the same 16 x 16 figure on every row
+    rows = torch.zeros(16, dtype=torch.long)
+    every = donors.scale(x, rows, 0.3, torch.Generator().manual_seed(5))
+    assert torch.equal(every, donors.scale(x, rows, 0.3, torch.Generator().manual_seed(5), chance=1.0))
+    some = donors.scale(x, rows, 0.3, torch.Generator().manual_seed(5), chance=0.5)
+    kept = [b for b in range(16) if torch.equal(some[b], x[b])]
+    scaled = [b for b in range(16) if torch.equal(some[b], every[b]) and not torch.equal(every[b], x[b])]
+    assert kept and scaled and len(kept) + len(scaled) == 16  # a row is either as recorded or scaled as before
+    g = torch.Generator().manual_seed(5)
+    torch.rand(16, 1, generator=g)  # the factors are drawn first, the chance after them
+    assert kept == [b for b, u in enumerate(torch.rand(16, generator=g).tolist()) if u >= 0.5]
+    assert donors.scale(x, rows, 0.3, torch.Generator().manual_seed(5), chance=0.0) is x
+    with pytest.raises(VMDNNError, match="scale_chance must be in 0..1"):
+        TrainConfig(scale_chance=1.5)

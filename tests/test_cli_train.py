@@ -194,7 +194,8 @@ def test_rehearsal_and_jitter(tr):
     # more epochs on the run (DAgger rounds) keep its recipe
     assert train_run.recipe_of(out) == {
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
-        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "ema": 0.0,
+        "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
+        "ema": 0.0,
         "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
@@ -274,6 +275,15 @@ def test_screen_swap(tr):
     assert train_run.recipe_of(tr / "scaled")["scale"] == 0.12
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale", "-0.1")
     assert r.exit_code != 0 and "scale must be in 0..0.5" in r.output
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "halfscaled", "--swap", "0", "--scale", "0.12",
+              "--scale-chance", "0.5", "--rehearse", "none")  # fmt: skip
+    assert r.exit_code == 0 and "screen scale: with chance 0.5 a drawn trial's screen picture 0.88-1.12" in r.output, r.output
+    assert train_run.recipe_of(tr / "halfscaled")["scale_chance"] == 0.5
+    assert train_run.recipe_of(tr / "scaled")["scale_chance"] == 1.0
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale-chance", "0.5")
+    assert r.exit_code != 0 and "--scale-chance 0.5: the screen is not scaled (give --scale above 0)" in r.output, r.output
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale", "0.1", "--scale-chance", "2")
+    assert r.exit_code != 0 and "scale_chance must be in 0..1" in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "1.5")
     assert r.exit_code != 0 and "swap must be in 0..1" in r.output
     # on by default (0.5) when the clips are there, off in the paper recipe

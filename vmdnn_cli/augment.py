@@ -140,12 +140,17 @@ class ScreenDonors:
         factors = 1.0 + amount * (2.0 * torch.rand(images.shape[0], 2, generator=g) - 1.0)  # (B, 2): width, height
         return images if amount <= 0 else self._resample(images, rows, factors)
 
-    def scale(self, images: torch.Tensor, rows: torch.Tensor, amount: float, g: torch.Generator) -> torch.Tensor:
+    def scale(self, images: torch.Tensor, rows: torch.Tensor, amount: float, g: torch.Generator,
+              chance: float = 1.0) -> torch.Tensor:  # fmt: skip
         """As `stretch`, with one factor for the width and the height, drawn in 1 +- `amount`: the
         figure grows or shrinks about its base, the way a taller or shorter person stands there
-        (`subjects.Subject.height` scales the drawn figure alike), and keeps its proportions."""
+        (`subjects.Subject.height` scales the drawn figure alike), and keeps its proportions.
+        With `chance` < 1 a row is scaled only with that chance (drawn after the factors, so
+        chance 1 keeps the stream of before); the others keep their size (factor 1)."""
         factor = 1.0 + amount * (2.0 * torch.rand(images.shape[0], 1, generator=g) - 1.0)  # (B, 1)
-        return images if amount <= 0 else self._resample(images, rows, factor.expand(-1, 2))
+        if chance < 1:
+            factor = torch.where(torch.rand(images.shape[0], 1, generator=g) < chance, factor, 1.0)
+        return images if amount <= 0 or chance <= 0 else self._resample(images, rows, factor.expand(-1, 2))
 
     def _resample(self, images: torch.Tensor, rows: torch.Tensor, factors: torch.Tensor) -> torch.Tensor:
         """The screen of steps 1..50 of every row with a gesture scaled about `self.base` by its

@@ -65,6 +65,10 @@ class TrainConfig:
     factor for its width and height drawn in 1 +- scale for each drawn trial, about the figure's
     base (`augment.ScreenDonors.scale`: a taller or shorter person, proportions kept; needs the
     pretrain gesture clips like `swap`; not in the paper, see docs/training.md; 0: off)."""
+    scale_chance: float = 1.0
+    """Chance (0..1) that a drawn trial's screen is scaled when `scale` > 0; the others keep the
+    recorded size, so the training subjects are seen at their own heights too (an experiment, see
+    docs/training.md; 1: every drawn trial, the sixteenth session's `--scale`)."""
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
@@ -114,7 +118,7 @@ class TrainConfig:
             raise VMDNNError(f"train config: lr must be > 0, got {self.lr}")
         if not self.attend_weight > 0:
             raise VMDNNError(f"train config: attend_weight must be > 0, got {self.attend_weight}")
-        for name in ("augment", "jitter", "swap", "warp"):
+        for name in ("augment", "jitter", "swap", "warp", "scale_chance"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
         if self.gesture_loss < 0:

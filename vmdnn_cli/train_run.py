@@ -197,6 +197,7 @@ def prepare_training(
     swap: float | None = None,
     stretch: float | None = None,
     scale: float | None = None,
+    scale_chance: float | None = None,
     ema: float | None = None,
     gesture_loss: float | None = None,
     pfc_noise: float | None = None,
@@ -228,10 +229,13 @@ def prepare_training(
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
                      ("attend_weight", attend_weight), ("jitter", jitter),
                      ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch), ("scale", scale),
+                     ("scale_chance", scale_chance),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
+    if scale_chance is not None and scale_chance < 1 and cfg.scale <= 0:
+        raise VMDNNError(f"--scale-chance {scale_chance:g}: the screen is not scaled (give --scale above 0)")
     out = Path(out) if out is not None else RUNS / condition
     start = checkpoint_epoch(out / CHECKPOINT, model_cfg)
 
@@ -302,7 +306,8 @@ def prepare_training(
                          f"times as wide and, apart, as high, about the figure's base (column {screens.base[0]:.1f}, "
                          f"row {screens.base[1]:.0f})")  # fmt: skip
         if cfg.scale > 0:
-            notes.append(f"screen scale: each drawn trial's screen picture {1 - cfg.scale:g}-{1 + cfg.scale:g} "
+            which = "each drawn trial's" if cfg.scale_chance >= 1 else f"with chance {cfg.scale_chance:g} a drawn trial's"
+            notes.append(f"screen scale: {which} screen picture {1 - cfg.scale:g}-{1 + cfg.scale:g} "
                          f"times its size, proportions kept, about the figure's base (column {screens.base[0]:.1f}, "
                          f"row {screens.base[1]:.0f})")  # fmt: skip
         if cfg.gesture_loss > 0:
@@ -486,6 +491,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["swap"] = train_cfg.get("swap", 0.0)
     options["stretch"] = train_cfg.get("stretch", 0.0)
     options["scale"] = train_cfg.get("scale", 0.0)
+    options["scale_chance"] = train_cfg.get("scale_chance", 1.0)
     options["ema"] = train_cfg.get("ema", 0.0)
     options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
     options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)

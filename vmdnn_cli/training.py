@@ -469,7 +469,7 @@ def train(
         if screens is not None and cfg.stretch > 0:
             raw = screens.stretch(raw, idx, cfg.stretch, g)
         if screens is not None and cfg.scale > 0:
-            raw = screens.scale(raw, idx, cfg.scale, g)
+            raw = screens.scale(raw, idx, cfg.scale, g, cfg.scale_chance)
         x = jitter(raw, cfg.jitter, g, cfg.warp).to(device)  # (B, T, 1, H, W)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         noise = None

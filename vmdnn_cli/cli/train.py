@@ -167,6 +167,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        scale_chance: Annotated[
+            float | None,
+            typer.Option(
+                help="Chance 0..1 that a drawn trial's screen is scaled (--scale); the others keep their "
+                "size (default: the recipe's, 1 = every drawn trial).",
+                show_default=False,
+            ),
+        ] = None,
         gesture_loss: Annotated[
             float | None,
             typer.Option(
@@ -239,6 +247,7 @@ def register(app: typer.Typer) -> None:
                 swap=swap,
                 stretch=stretch,
                 scale=scale,
+                scale_chance=scale_chance,
                 ema=ema,
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
