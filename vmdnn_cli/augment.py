@@ -154,9 +154,11 @@ class ScreenDonors:
 
     def _resample(self, images: torch.Tensor, rows: torch.Tensor, factors: torch.Tensor) -> torch.Tensor:
         """The screen of steps 1..50 of every row with a gesture scaled about `self.base` by its
-        (width, height) `factors` (B, 2); the rest of the image and the other rows kept."""
+        (width, height) `factors` (B, 2); the rest of the image, the other rows and the rows whose
+        factors are both 1 (left at their size by `scale`'s chance) kept without resampling."""
         _, T, H, W = images.shape
-        keep = [b for b, row in enumerate(rows.tolist()) if int(self.row_gestures[row]) >= 0]
+        unscaled = (factors == 1).all(dim=1).tolist()
+        keep = [b for b, row in enumerate(rows.tolist()) if int(self.row_gestures[row]) >= 0 and not unscaled[b]]
         if not keep:
             return images
         n = min(GESTURE_STEPS, T)
