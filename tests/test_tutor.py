@@ -1,5 +1,7 @@
 """The scripted tutor succeeds, judged from physics, and the judge tells failures apart."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,32 @@ def test_judge_calls_grasping_the_other_object_a_confusion(scene, tutor):
         scene.step(command)
     v = judge(scene)
     assert not v.success and v.confusion, v
+
+
+def test_judge_tells_a_knocked_over_or_pushed_target_from_a_missed_one(scene):
+    import pybullet as p
+
+    spec = make_split("tr")[0]
+    closed = HOME.copy()
+    closed[9] = 10.0  # the hand closes where it is, far from both boxes
+
+    def trial(move=None):
+        scene.reset(options={"spec": spec})
+        if move is not None:
+            body = scene.objects[spec.target]
+            pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=scene.client)
+            p.resetBasePositionAndOrientation(body, *move(np.array(pos), quat), physicsClientId=scene.client)
+        for _ in range(10):
+            scene.step(closed)
+        assert scene.grasp_nearest == spec.target  # the hand closed nearer the target than the other box
+        return judge(scene)
+
+    def topple(pos, quat):  # laid on its side (half its thickness above the table), as a pushed box falls
+        up = p.multiplyTransforms((0, 0, 0), quat, (0, 0, 0), p.getQuaternionFromEuler((math.pi / 2, 0, 0)))[1]
+        return (pos[0], pos[1], scene.cfg.table_height + 0.014 + 0.002), up
+
+    untouched, over, pushed = trial(), trial(topple), trial(lambda pos, quat: (pos + [0.0, 0.04, 0.0], quat))
+    assert untouched.reason == "target not in the hand" and untouched.target_tilt < 5 and untouched.target_shift < 0.005
+    assert over.reason == "knocked the target over" and over.target_tilt > 80 and not over.success
+    assert pushed.reason == "pushed the target away" and 0.035 < pushed.target_shift < 0.045 and pushed.target_tilt < 5
+    assert not any(v.confusion for v in (untouched, over, pushed))

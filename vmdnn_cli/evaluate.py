@@ -114,6 +114,8 @@ def trial_record(r: RolloutResult) -> dict:
         "reason": v.reason,
         "target_lift_cm": round(100 * v.target_lift, 2) + 0.0,  # + 0.0: no "-0.0"
         "other_lift_cm": round(100 * v.other_lift, 2) + 0.0,
+        "target_tilt_deg": round(v.target_tilt, 1) + 0.0,
+        "target_shift_cm": round(100 * v.target_shift, 2) + 0.0,
         "nearest_at_grasp": v.nearest_at_grasp,
         "seconds": round(r.seconds, 3),
     }

@@ -144,7 +144,8 @@ class VMDNNScene(gym.Env):
             p.changeDynamics(body, -1, lateralFriction=c.object_friction, spinningFriction=0.002,
                              rollingFriction=0.0001, physicsClientId=cid)  # fmt: skip
             self.objects.append(body)
-        self.rest_heights = [self.object_position(i)[2] for i in range(len(self.objects))]
+        self.rest_positions = [self.object_position(i) for i in range(len(self.objects))]
+        self.rest_heights = [float(r[2]) for r in self.rest_positions]
         for j, v in zip(self.arm_neck, np.radians(HOME[:9])):
             p.resetJointState(self.robot, j, v, 0.0, physicsClientId=cid)
         for j in self.hand:
@@ -303,6 +304,16 @@ class VMDNNScene(gym.Env):
     def object_yaw(self, i: int) -> float:
         q = p.getBasePositionAndOrientation(self.objects[i], physicsClientId=self.client)[1]
         return math.degrees(p.getEulerFromQuaternion(q)[2])
+
+    def object_tilt(self, i: int) -> float:
+        """Degrees between the object's up axis and the world's (0 standing, 90 on its side)."""
+        q = p.getBasePositionAndOrientation(self.objects[i], physicsClientId=self.client)[1]
+        up_z = p.getMatrixFromQuaternion(q)[8]
+        return math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
+
+    def object_shift(self, i: int) -> float:
+        """How far (m) the object's centre has moved across the table since reset."""
+        return float(np.linalg.norm(self.object_position(i)[:2] - self.rest_positions[i][:2]))
 
     def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:
         ls = p.getLinkState(self.robot, self.palm_link, computeForwardKinematics=True, physicsClientId=self.client)
