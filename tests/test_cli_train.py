@@ -376,3 +376,33 @@ def test_freeze_vision_keeps_the_convolutions(tr):
         assert same == name.startswith(("vf.", "vs.")), name  # V_F, V_S kept; the rest (PFC's kernel too) learns
     r = vmdnn("train", "-c", "mstnn-slow", "--epochs", "3", "--batch-size", "2", "--out", "b")
     assert r.exit_code != 0 and "freeze_vision True, not False" in r.output and "Traceback" not in r.output
+
+
+def test_tilted_repeat(tr):
+    """--tilted-repeat K draws the trials whose tutor grasp was tilted K times an epoch; noted, kept."""
+    from test_dataset import make_trial
+
+    from vmdnn_cli.training import epoch_order
+    from vmdnn_cli.trial_log import write_trial
+
+    for i, tilt in enumerate((0.0, 45.0, 15.0, 30.0)):  # the plan's tilt, as `vmdnn collect` records it
+        trial = replace(make_trial("trial", i), info={"source": "tutor", "plan": {"tilt": tilt}})
+        write_trial(tr / "data" / "tr" / f"trial_{i:04d}.mcap", trial)
+    job = train_run.prepare_training("cnn-fast", rehearse="none", epochs=2, batch_size=2, tilted_repeat=3)
+    assert job.repeats.tolist() == [1, 3, 1, 3]
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--tilted-repeat", "3", "--rehearse", "none")
+    assert r.exit_code == 0, r.output
+    assert "tilted grasps: 2 of 4 trials (the tutor's fingers pitched 30 deg or more) drawn 3 times an epoch" in r.output
+    out = tr / "runs" / "cnn-fast"
+    assert json.loads((out / "config.json").read_text())["train"]["tilted_repeat"] == 3
+    assert train_run.recipe_of(out)["tilted_repeat"] == 3
+    # the epoch's draws: each row its count, shuffled; without repeats the order of before the option
+    order = epoch_order(4, job.repeats, 0, 1)
+    assert sorted(order.tolist()) == [0, 1, 1, 1, 2, 3, 3, 3]
+    assert torch.equal(epoch_order(4, None, 0, 1), torch.randperm(4, generator=torch.Generator().manual_seed(1)))
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--tilted-repeat", "0")
+    assert r.exit_code != 0 and "Traceback" not in r.output and "tilted_repeat must be >= 1" in r.output, r.output
+    write_folder(tr / "data" / "old", n=2)  # trial files without the plan's tilt
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "old", "--data", "data/old", "--tilted-repeat", "2",
+              "--rehearse", "none")  # fmt: skip
+    assert r.exit_code == 0 and "none found (trial files without the plan's tilt?)" in r.output, r.output

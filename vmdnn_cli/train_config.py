@@ -22,6 +22,8 @@ from dataclasses import asdict, dataclass, replace
 
 from vmdnn_cli.errors import VMDNNError
 
+TILTED = 30.0  # degrees: a tutor grasp that pitched the fingers this much or more counts as tilted
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -69,6 +71,11 @@ class TrainConfig:
     """Chance (0..1) that a drawn trial's screen is scaled when `scale` > 0; the others keep the
     recorded size, so the training subjects are seen at their own heights too (an experiment, see
     docs/training.md; 1: every drawn trial, the sixteenth session's `--scale`)."""
+    tilted_repeat: int = 1
+    """How many times an epoch draws each trial whose tutor grasp pitched the fingers by
+    `TILTED` degrees or more (the plan's `tilt` in the trial's info; few of them: 30 of 200 TR
+    configurations, where closed-loop success falls to 63-72 %, docs/training.md). 1: once, like
+    every other trial; an experiment, not in the paper."""
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
@@ -107,7 +114,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.optimizer not in ("adam", "sgd"):
             raise VMDNNError(f"train config: optimizer must be 'adam' or 'sgd', got '{self.optimizer}'")
-        for name in ("epochs", "batch_size", "checkpoint_every"):
+        for name in ("epochs", "batch_size", "checkpoint_every", "tilted_repeat"):
             if getattr(self, name) < 1:
                 raise VMDNNError(f"train config: {name} must be >= 1, got {getattr(self, name)}")
         if self.lr_schedule not in ("constant", "cosine"):

@@ -35,7 +35,7 @@ from vmdnn_cli.model import VMDNN, load_vision
 from vmdnn_cli.model_config import ModelConfig, get_condition
 from vmdnn_cli.spec import GESTURES
 from vmdnn_cli.timeline import PHASES
-from vmdnn_cli.train_config import TrainConfig, get_train_config
+from vmdnn_cli.train_config import TILTED, TrainConfig, get_train_config
 from vmdnn_cli.training import (
     CHECKPOINT,
     TrainResult,
@@ -44,6 +44,7 @@ from vmdnn_cli.training import (
     train,
     write_json_atomic,
 )
+from vmdnn_cli.trial_log import read_spec
 
 TRAIN_DATA = Path("data/tr")  # `vmdnn collect --split tr`
 PRETRAIN_SPLIT = "pretrain"  # data/pretrain beside data/tr: the grasp trials rehearsed by default
@@ -166,6 +167,7 @@ class TrainJob:
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None  # perturbed images, base index
     rehearsal: TrialSet | None = None  # grasp trials trained beside `trials` (--rehearse)
     screens: ScreenDonors | None = None  # other performances of each row's gesture (--swap)
+    repeats: torch.Tensor | None = None  # draws an epoch per row, trials then rehearsal (--tilted-repeat)
     donors: list[str] = field(default_factory=list)  # the --donors folders among them
 
 
@@ -203,6 +205,7 @@ def prepare_training(
     pfc_noise: float | None = None,
     donors: str | Path | list | None = None,
     warp: float | None = None,
+    tilted_repeat: int | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -230,7 +233,8 @@ def prepare_training(
                      ("attend_weight", attend_weight), ("jitter", jitter),
                      ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch), ("scale", scale),
                      ("scale_chance", scale_chance),
-                     ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp))
+                     ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp),
+                     ("tilted_repeat", tilted_repeat))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -267,6 +271,10 @@ def prepare_training(
                 f"{trials.n_steps}"
             )
         notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials")
+    repeats = None
+    if cfg.tilted_repeat > 1:
+        repeats, note = tilted_repeats([trials] + ([rehearsal] if rehearsal is not None else []), cfg.tilted_repeat)
+        notes.append(note)
     if cfg.jitter > 0:
         notes.append(f"image jitter {cfg.jitter:g}: each drawn trial's gesture re-timed and re-lit")
     if cfg.warp > 0:
@@ -342,8 +350,29 @@ def prepare_training(
         init_desc = str(init_path) if init_path else "scratch"
     if start >= cfg.epochs:
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
-    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens,
+    return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens, repeats,
                     [str(f) for f in extra])  # fmt: skip
+
+
+def plan_tilt(path: Path) -> float | None:
+    """The tilt (degrees) of the tutor's grasp recorded in a trial file's info, None without one."""
+    tilt = read_spec(path)[1].get("info", {}).get("plan", {}).get("tilt")
+    return None if tilt is None else float(tilt)
+
+
+def tilted_repeats(sets: list[TrialSet], k: int) -> tuple[torch.Tensor, str]:
+    """Draw counts for the rows of `sets` (in order): k for a trial whose tutor grasp tilted the
+    fingers by TILTED degrees or more, 1 for the others; and the note that says how many."""
+    counts, parts = [], []
+    for ts in sets:
+        tilted = [(plan_tilt(ts.folder / f"{name}.mcap") or 0.0) >= TILTED for name in ts.names]
+        counts += [k if t else 1 for t in tilted]
+        parts.append(f"{sum(tilted)} of {len(ts)} {'trials' if ts.kind == 'trial' else ts.kind + ' trials'}")
+    note = (f"tilted grasps: {' and '.join(parts)} (the tutor's fingers pitched {TILTED:g} deg or more) "
+            f"drawn {k} times an epoch")  # fmt: skip
+    if sum(c > 1 for c in counts) == 0:
+        note += "; none found (trial files without the plan's tilt?), so nothing changes"
+    return torch.tensor(counts), note
 
 
 def donor_folders(donors: str | Path | list | None) -> list[Path]:
@@ -496,6 +525,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
     options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)
     options["warp"] = train_cfg.get("warp", 0.0)
+    options["tilted_repeat"] = train_cfg.get("tilted_repeat", 1)
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"
@@ -517,7 +547,7 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         images = torch.cat([images, job.rehearsal.images])
         targets = torch.cat([targets, job.rehearsal.targets])
     result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates,
-                   screens=job.screens)  # fmt: skip
+                   screens=job.screens, repeats=job.repeats)  # fmt: skip
     fit = open_loop_fit(job.model, job.trials)
     info = {
         "condition": job.condition,

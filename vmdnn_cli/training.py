@@ -280,6 +280,13 @@ class WeightAverage:
             self.model.load_state_dict(self.averaged_state())
 
 
+def epoch_order(n: int, repeats: torch.Tensor | None, seed: int, epoch: int) -> torch.Tensor:
+    """The trial indices one epoch draws, shuffled: each of the n once, or `repeats[i]` times
+    (TrainConfig.tilted_repeat); with no repeats the same order as before the option existed."""
+    rows = torch.arange(n) if repeats is None else torch.repeat_interleave(torch.arange(n), repeats)
+    return rows[torch.randperm(len(rows), generator=torch.Generator().manual_seed(seed * 1_000_003 + epoch))]
+
+
 def _fit(
     *,
     net: nn.Module,
@@ -296,6 +303,7 @@ def _fit(
     load_extra: Callable[[dict], None],
     resume: bool,
     on_epoch: Callable[[dict], None] | None,
+    repeats: torch.Tensor | None = None,
 ) -> TrainResult:
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path, log_path = out_dir / ckpt_name, out_dir / log_name
@@ -375,11 +383,9 @@ def _fit(
         t0 = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr_at(epoch)
-        order = torch.randperm(
-            n_trials, generator=torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch)
-        )
+        order = epoch_order(n_trials, repeats, cfg.seed, epoch)
         total, parts = 0.0, []
-        for i in range(0, n_trials, cfg.batch_size):
+        for i in range(0, len(order), cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
             loss, part = batch_loss(idx, epoch)
             if not torch.isfinite(loss):
@@ -395,7 +401,7 @@ def _fit(
             averaged.update()
             total += loss.item() * len(idx)
             parts.append(part)
-        record = {"epoch": epoch, "loss": total / n_trials, **epoch_metrics(parts), "lr": cfg.lr_at(epoch)}
+        record = {"epoch": epoch, "loss": total / len(order), **epoch_metrics(parts), "lr": cfg.lr_at(epoch)}
         record["seconds"] = time.perf_counter() - t0
         with log_path.open("a") as f:
             f.write(json.dumps(record) + "\n")
@@ -422,6 +428,7 @@ def train(
     on_epoch: Callable[[dict], None] | None = None,
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None,
     screens: ScreenDonors | None = None,
+    repeats: torch.Tensor | None = None,
 ) -> TrainResult:
     """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10).
 
@@ -430,8 +437,11 @@ def train(
     its alternates replaces its images with probability cfg.augment; an epoch costs the same.
     `screens`: other performances of each row's gesture, pasted with chance cfg.swap, and the
     screen's picture stretched by up to cfg.stretch and scaled by up to cfg.scale (augment.py).
+    `repeats` (N,) int >= 1: how many times an epoch draws each row (None: once each).
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
+    if repeats is not None and (repeats.shape != (images.shape[0],) or int(repeats.min()) < 1):
+        raise VMDNNError(f"train: repeats must be ({images.shape[0]},) counts >= 1, got {_describe(repeats)}")
     targets = _prepare_targets(targets, images)
     pick = _alternate_picker(images.shape[0], alternates, images, cfg)
     set_threads(cfg)
@@ -515,6 +525,7 @@ def train(
         load_extra=lambda ckpt: None if reader is None else reader.head.load_state_dict(ckpt["gesture_head"]),
         resume=resume,
         on_epoch=on_epoch,
+        repeats=repeats,
     )
 
 

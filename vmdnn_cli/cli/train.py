@@ -175,6 +175,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        tilted_repeat: Annotated[
+            int | None,
+            typer.Option(
+                help="Draw each trial whose tutor grasp tilted the fingers 30 deg or more this many "
+                "times an epoch (the tilted grasps are few; default: the recipe's, 1 = once).",
+                show_default=False,
+            ),
+        ] = None,
         gesture_loss: Annotated[
             float | None,
             typer.Option(
@@ -248,6 +256,7 @@ def register(app: typer.Typer) -> None:
                 stretch=stretch,
                 scale=scale,
                 scale_chance=scale_chance,
+                tilted_repeat=tilted_repeat,
                 ema=ema,
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
