@@ -22,17 +22,20 @@ from pathlib import Path
 
 def plan_tilts(data: Path, specs: dict[int, dict]) -> dict[int, float]:
     """index → the tutor plan's tilt (degrees) for every TR index in `specs`, from the trial logs."""
-    from vmdnn_cli.trial_log import read_trial
+    from vmdnn_cli.trial_log import read_spec
 
     tilts = {}
     for i, spec in sorted(specs.items()):
         path = data / f"trial_{i:04d}.mcap"
         if not path.exists():
             sys.exit(f"{path}: missing (collect TR with `vmdnn collect --split tr` or give --data)")
-        trial = read_trial(path)
-        if trial.spec.to_dict()["objects"] != spec["objects"] or trial.spec.to_dict()["target"] != spec["target"]:
+        logged, meta = read_spec(path)  # metadata only
+        if logged.to_dict()["objects"] != spec["objects"] or logged.to_dict()["target"] != spec["target"]:
             sys.exit(f"{path}: another configuration than the eval's TR trial {i} (collected with another --seed?)")
-        tilts[i] = float(trial.info["plan"]["tilt"])
+        tilt = meta.get("info", {}).get("plan", {}).get("tilt")
+        if tilt is None:
+            sys.exit(f"{path}: no plan tilt in its info (collected before the tutor recorded it?)")
+        tilts[i] = float(tilt)
     return tilts
 
 
