@@ -196,7 +196,7 @@ def test_rehearsal_and_jitter(tr):
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "donors": "none",
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
