@@ -52,7 +52,6 @@ def main() -> None:
     from vmdnn_cli.training import load_model
     from vmdnn_cli.tutor import Tutor
 
-    fields = {f.name: f for f in dataclasses.fields(SceneConfig)}
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path)
     ap.add_argument("--field", required=True, help="a SceneConfig field, e.g. object_mass, hold_force")
@@ -61,7 +60,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--no-tutor", action="store_true", help="skip the tutor's plans")
     a = ap.parse_args()
-    if a.field not in fields or not isinstance(getattr(SceneConfig(), a.field), (int, float)):
+    default = getattr(SceneConfig(), a.field, None)
+    if a.field not in {f.name for f in dataclasses.fields(SceneConfig)} or not isinstance(default, (int, float)):
         ap.error(f"--field {a.field}: not a numeric SceneConfig field")
     torch.set_num_threads(1)
     model, _ = load_model(a.run / "model.pt")
@@ -72,7 +72,7 @@ def main() -> None:
         tutor = Tutor()
         plans = np.stack([tutor.plan(s).commands for s in specs]).astype(np.float32)
         tutor.close()
-    kind = type(getattr(SceneConfig(), a.field))
+    kind = type(default)
     out = {"run": str(a.run), "field": a.field, "split": a.split, "trials": len(specs), "values": {}}
     for value in a.values:
         envs = [VMDNNScene(SceneConfig(**{a.field: kind(value)})) for _ in range(BATCH_SIZE)]

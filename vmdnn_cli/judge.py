@@ -65,14 +65,15 @@ def judge(env) -> Verdict:
         reason = "hand never closed"
     elif oi is not None and nearest == oi:
         reason = "closed the hand at the other object"
-    elif not target_touch and target_lift >= LIFT_SUCCESS:
-        reason = "target lifted but dropped"
-    elif not target_touch and tilt > TOPPLED:
-        reason = "knocked the target over"
-    elif not target_touch and shift > PUSHED:
-        reason = "pushed the target away"
-    elif not target_touch:
-        reason = "target not in the hand"
+    elif not target_touch:  # what became of the target the hand did not hold
+        if target_lift >= LIFT_SUCCESS:
+            reason = "target lifted but dropped"
+        elif tilt > TOPPLED:
+            reason = "knocked the target over"
+        elif shift > PUSHED:
+            reason = "pushed the target away"
+        else:
+            reason = "target not in the hand"
     else:
         reason = f"target lifted only {100 * target_lift:.1f} cm"
     return Verdict(success, confusion, reason, target_lift, other_lift, target_touch, other_touch, nearest, tilt, shift)
