@@ -1,7 +1,7 @@
 """How much arm error a grasp forgives: the tutor's recorded TR plans executed with the arm off.
 
     python bench/grasp_slack.py [--spread 0.013] [--hand-force F] [--hold-force H] [--lift-speed K]
-                                [--data data/tr] [--trials 48] [--offsets 0 2 3 4 5]
+                                [--table-friction T] [--data data/tr] [--trials 48] [--offsets 0 2 3 4 5]
 
 Each trial's plan is executed in the scene with a constant offset added to the seven arm joints
 from the start of the reach (step 66, ramped in over 10 steps): every joint drawn uniformly in
@@ -9,12 +9,16 @@ from the start of the reach (step 66, ramped in over 10 steps): every joint draw
 (`robot.SPREAD`) and once with `--spread S` (the fingers and thumb S metres further apart a side),
 it shows how much of the closed-loop misses a wider hand would forgive (docs/evaluation.md,
 item 17). `--hold-force` squeezes harder once the hand has closed on a box, `--lift-speed K`
-plays the lift K times faster (the network lifts faster than the tutor, item 17). Prints a table and writes `bench/grasp_slack.json` (or `--out`).
+plays the lift K times faster (the network lifts faster than the tutor, item 17), `--table-friction`
+sets the table's lateral friction (a box pushed by the first pad to touch it slides instead of
+tipping over; docs/scene.md). Prints a table with the failures' reasons and writes
+`bench/grasp_slack.json` (or `--out`).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import time
 from pathlib import Path
@@ -28,6 +32,7 @@ def main() -> None:
     # (the scene's finger force applies to every hand compared in one run)
     ap.add_argument("--hand-force", type=float, default=None, help="N m per finger joint (default: SceneConfig's)")
     ap.add_argument("--hold-force", type=float, default=None, help="N m per finger joint once closed on a box (default: SceneConfig's)")
+    ap.add_argument("--table-friction", type=float, default=None, help="the table's lateral friction (default: SceneConfig's)")
     ap.add_argument("--lift-speed", type=float, default=1.0, help="the lift (steps 106-120) played this many times faster, then held")
     ap.add_argument("--data", type=Path, default=Path("data/tr"))
     ap.add_argument("--trials", type=int, default=48)
@@ -50,16 +55,17 @@ def main() -> None:
     ramp = np.clip((np.arange(120) - 65 + 1) / 10.0, 0.0, 1.0)[:, None]  # 0 before step 66, 1 from 75
     lift = np.minimum(105 + np.ceil((np.arange(106, 121) - 105) * a.lift_speed), 120).astype(int) - 1  # rows
     out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hold_force": a.hold_force,
-           "lift_speed": a.lift_speed, "hands": {}}
+           "table_friction": a.table_friction, "lift_speed": a.lift_speed, "hands": {}}
     for spread in spreads:
         robot.SPREAD = spread  # before the scene derives the URDF (the cache key includes it)
-        forces = {k: v for k, v in (("hand_force", a.hand_force), ("hold_force", a.hold_force)) if v is not None}
+        forces = {k: v for k, v in (("hand_force", a.hand_force), ("hold_force", a.hold_force),
+                                    ("table_friction", a.table_friction)) if v is not None}  # fmt: skip
         cfg = SceneConfig(**forces)
         env = VMDNNScene(cfg)
         t0 = time.perf_counter()
-        rates = []
+        rates, reasons = [], []
         for m in a.offsets:
-            ok = 0
+            ok, why = 0, collections.Counter()
             for k, i in enumerate(idx):
                 cmds = ts.commands[i].numpy().astype(np.float64)
                 cmds[105:] = cmds[lift]
@@ -67,11 +73,16 @@ def main() -> None:
                 env.reset(options={"spec": ts.specs[i]})
                 for c in cmds:
                     env.step(c)
-                ok += judge(env).success
+                verdict = judge(env)
+                ok += verdict.success
+                why[verdict.reason] += not verdict.success
             rates.append(100.0 * ok / len(idx))
-            print(f"spread {spread * 100:.1f} cm, arm off by up to {m:.1f} deg: {rates[-1]:.1f} % of {len(idx)}", flush=True)
+            reasons.append({k: n for k, n in why.most_common() if n})
+            failed = ", ".join(f"{k} {n}" for k, n in reasons[-1].items()) or "none"
+            print(f"spread {spread * 100:.1f} cm, arm off by up to {m:.1f} deg: {rates[-1]:.1f} % of {len(idx)}"
+                  f" (failed: {failed})", flush=True)  # fmt: skip
         env.close()
-        out["hands"][str(spread)] = {"success_pct": rates, "seconds": round(time.perf_counter() - t0, 1)}
+        out["hands"][str(spread)] = {"success_pct": rates, "failures": reasons, "seconds": round(time.perf_counter() - t0, 1)}
     a.out.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {a.out}")
 

@@ -105,3 +105,25 @@ def test_the_hand_squeezes_with_hold_force_once_it_pinches_a_box(tutor):
             first_grip[hold] = t
         peak[hold] = max(torques[first_grip.get(4.0, 100) + 1 :])
     assert peak[1.5] <= 1.5 + 1e-6 and peak[4.0] > 1.5 + 0.5, peak  # the squeeze goes past the soft close
+
+
+def test_a_pushed_box_slides_on_a_slippery_table_and_tips_on_the_default():
+    """`SceneConfig.table_friction` is the table's: a tall box set moving at 0.3 m/s across its thin
+    side tips over on the default table (box on table 1.6) and slides centimetres standing on a
+    slippery one, what the closing hand does to a box off the pads' centre (real physics)."""
+    from vmdnn_cli.bullet import p
+    from vmdnn_cli.scene import VMDNNScene
+    from vmdnn_cli.scene_config import SceneConfig
+
+    moved = {}
+    for friction in (SceneConfig().table_friction, 0.1):
+        env = VMDNNScene(SceneConfig(table_friction=friction))
+        env.reset(options={"spec": _spec()})
+        assert p.getDynamicsInfo(env.table, -1, physicsClientId=env.client)[1] == friction
+        p.resetBaseVelocity(env.objects[0], (0.0, 0.3, 0.0), (0.0, 0.0, 0.0), physicsClientId=env.client)
+        for _ in range(5):
+            env.step(HOME)
+        moved[friction] = (env.object_tilt(0), env.object_shift(0))
+        env.close()
+    assert moved[SceneConfig().table_friction][0] > 45.0, moved  # knocked over
+    assert moved[0.1][0] < 5.0 and moved[0.1][1] > 0.015, moved  # slid, standing

@@ -102,7 +102,7 @@ class VMDNNScene(gym.Env):
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=(hx, hy, 0.02), physicsClientId=cid)
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=(hx, hy, 0.02), rgbaColor=(g, g, g, 1), physicsClientId=cid)
         self.table = p.createMultiBody(0, col, vis, (tx, ty, th - 0.02), physicsClientId=cid)
-        p.changeDynamics(self.table, -1, lateralFriction=0.8, physicsClientId=cid)
+        p.changeDynamics(self.table, -1, lateralFriction=c.table_friction, physicsClientId=cid)
         # screen: a thin panel facing the robot; the clip is mapped onto it at render time
         sx, sy, sz = c.screen_centre
         w, h = c.screen_size[0] / 2, c.screen_size[1] / 2
