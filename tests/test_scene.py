@@ -127,3 +127,35 @@ def test_a_pushed_box_slides_on_a_slippery_table_and_tips_on_the_default():
         env.close()
     assert moved[SceneConfig().table_friction][0] > 45.0, moved  # knocked over
     assert moved[0.1][0] < 5.0 and moved[0.1][1] > 0.015, moved  # slid, standing
+
+
+def test_a_trial_does_not_depend_on_the_trials_before_it(tutor):
+    """Every reset builds a fresh world: a trial whose hand closes off the box (the tutor's plan with
+    the arm turned 4 degrees) plays out bit for bit the same in a new scene and in one that ran
+    another trial first (before the fix, a blind rollout's verdict could differ; docs/evaluation.md)."""
+    from vmdnn_cli.judge import judge
+    from vmdnn_cli.scene import VMDNNScene
+    from vmdnn_cli.splits import make_split
+
+    specs = make_split("tr")
+    commands = tutor.plan(specs[0]).commands.copy()
+    commands[66:, 2] += 4.0  # shoulder yaw: the hand comes down beside the pads' centre
+    other = tutor.plan(specs[3]).commands
+
+    def play(env) -> tuple[np.ndarray, dict]:
+        env.reset(options={"spec": specs[0]})
+        poses = []
+        for c in commands:
+            env.step(c)
+            poses.append(np.concatenate([env.object_position(i) for i in range(len(env.objects))]))
+        return np.array(poses), judge(env).to_dict()
+
+    fresh = VMDNNScene()
+    used = VMDNNScene()
+    used.reset(options={"spec": specs[3]})
+    for c in other:
+        used.step(c)
+    a, b = play(fresh), play(used)
+    fresh.close()
+    used.close()
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1]

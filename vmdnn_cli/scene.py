@@ -132,9 +132,11 @@ class VMDNNScene(gym.Env):
         if not isinstance(spec, TrialSpec):
             raise TypeError("VMDNNScene.reset needs options={'spec': TrialSpec}")
         self.spec_ = spec
+        # A fresh world every trial (14 ms): removing and re-adding the boxes kept some of Bullet's
+        # state across trials (a blind rollout's verdict depended on the trials its scene ran
+        # before; test_scene.py), so a trial's physics now depends on its spec and commands only.
+        self._build_world()
         cid, c = self.client, self.cfg
-        for body in self.objects:
-            p.removeBody(body, physicsClientId=cid)
         self.objects = []
         for o in spec.objects:
             half = [s / 2 for s in OBJECT_SIZES[o.kind]]
