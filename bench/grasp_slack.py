@@ -75,9 +75,10 @@ def main() -> None:
                     env.step(c)
                 verdict = judge(env)
                 ok += verdict.success
-                why[verdict.reason] += not verdict.success
+                if not verdict.success:
+                    why[verdict.reason] += 1
             rates.append(100.0 * ok / len(idx))
-            reasons.append({k: n for k, n in why.most_common() if n})
+            reasons.append(dict(why.most_common()))
             failed = ", ".join(f"{k} {n}" for k, n in reasons[-1].items()) or "none"
             print(f"spread {spread * 100:.1f} cm, arm off by up to {m:.1f} deg: {rates[-1]:.1f} % of {len(idx)}"
                   f" (failed: {failed})", flush=True)  # fmt: skip

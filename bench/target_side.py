@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="also write the table as Markdown")
     a = ap.parse_args()
     lines = ["| run | condition | target left | target right | left box's failures |", "|---|---|---|---|---|"]
-    pooled: dict[str, dict] = {}
+    pooled: dict[str, list[dict]] = {}  # condition -> its runs' trials
     for run in a.runs:
         path = run / "eval.json"
         if not path.exists():
@@ -60,14 +60,11 @@ def main() -> None:
         if not rows["left"]["trials"] + rows["right"]["trials"]:
             sys.exit(f"{path}: no {a.split} trials")
         cond = d.get("condition", "?")
-        acc = pooled.setdefault(cond, {s: {"trials": 0, "success": 0, "reasons": collections.Counter()} for s in rows})
-        for s, r in rows.items():
-            acc[s]["trials"] += r["trials"]
-            acc[s]["success"] += r["success"]
-            acc[s]["reasons"].update(r["reasons"])
+        pooled.setdefault(cond, []).extend(d.get("per_trial", []))
         why = ", ".join(f"{k} {n}" for k, n in rows["left"]["reasons"].most_common())
         lines.append(f"| `{run.name}` | {cond} | {_pct(rows['left'])} | {_pct(rows['right'])} | {why} |")
-    for cond, rows in pooled.items():
+    for cond, trials in pooled.items():
+        rows = tally(trials, a.split)
         lines.append(f"| **pooled** | {cond} | {_pct(rows['left'])} | {_pct(rows['right'])} | |")
     text = "\n".join(lines)
     print(text)

@@ -129,31 +129,32 @@ def test_a_pushed_box_slides_on_a_slippery_table_and_tips_on_the_default():
     assert moved[0.1][0] < 5.0 and moved[0.1][1] > 0.015, moved  # slid, standing
 
 
-def test_a_trial_does_not_depend_on_the_trials_before_it(tutor):
-    """Every reset builds a fresh world: a trial whose hand closes off the box (the tutor's plan with
-    the arm turned 4 degrees) plays out bit for bit the same in a new scene and in one that ran
-    another trial first (before the fix, a blind rollout's verdict could differ; docs/evaluation.md)."""
+def test_a_trial_does_not_depend_on_the_trials_before_it():
+    """Every reset builds a fresh world. tests/data/history_commands.npz holds the commands a
+    network executed in TR 6 (vision blanked from step 51) and then, in the same scene, in TR 62
+    (blanked from 66): with the old reset (boxes removed and re-added in one world) TR 62 was lifted
+    there and pushed away in a new scene. Both scenes now play it out bit for bit the same."""
+    from pathlib import Path
+
     from vmdnn_cli.judge import judge
     from vmdnn_cli.scene import VMDNNScene
     from vmdnn_cli.splits import make_split
 
     specs = make_split("tr")
-    commands = tutor.plan(specs[0]).commands.copy()
-    commands[66:, 2] += 4.0  # shoulder yaw: the hand comes down beside the pads' centre
-    other = tutor.plan(specs[3]).commands
+    recorded = np.load(Path(__file__).parent / "data" / "history_commands.npz")
 
     def play(env) -> tuple[np.ndarray, dict]:
-        env.reset(options={"spec": specs[0]})
+        env.reset(options={"spec": specs[62]})
         poses = []
-        for c in commands:
+        for c in recorded["trial"]:
             env.step(c)
             poses.append(np.concatenate([env.object_position(i) for i in range(len(env.objects))]))
         return np.array(poses), judge(env).to_dict()
 
     fresh = VMDNNScene()
     used = VMDNNScene()
-    used.reset(options={"spec": specs[3]})
-    for c in other:
+    used.reset(options={"spec": specs[6]})
+    for c in recorded["before"]:
         used.step(c)
     a, b = play(fresh), play(used)
     fresh.close()

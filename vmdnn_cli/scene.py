@@ -62,9 +62,9 @@ class VMDNNScene(gym.Env):
         )
         self.action_space = spaces.Box(channels.LOW, channels.HIGH, dtype=np.float64)
         self.client = p.connect(p.DIRECT)
+        self.urdf = derive_urdf()  # resolved once: every reset loads it into a fresh world
         self._build_world()
         self.spec_: TrialSpec | None = None
-        self.objects: list[int] = []
         self.t = 0
 
     # ---------------------------------------------------------------- world construction
@@ -73,8 +73,9 @@ class VMDNNScene(gym.Env):
         p.resetSimulation(physicsClientId=cid)
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
         p.setTimeStep(1.0 / c.physics_hz, physicsClientId=cid)
+        self.objects: list[int] = []  # the boxes, added by reset
         self.robot = p.loadURDF(
-            str(derive_urdf()),
+            str(self.urdf),
             basePosition=(0, 0, 0),
             baseOrientation=p.getQuaternionFromEuler((0, 0, math.pi)),  # root link faces -x
             useFixedBase=True,
@@ -137,7 +138,6 @@ class VMDNNScene(gym.Env):
         # before; test_scene.py), so a trial's physics now depends on its spec and commands only.
         self._build_world()
         cid, c = self.client, self.cfg
-        self.objects = []
         for o in spec.objects:
             half = [s / 2 for s in OBJECT_SIZES[o.kind]]
             col, vis = self._object_shapes(o.kind)
