@@ -1,7 +1,8 @@
 """How much arm error a grasp forgives: the tutor's recorded TR plans executed with the arm off.
 
     python bench/grasp_slack.py [--spread 0.013] [--hand-force F] [--hold-force H] [--lift-speed K]
-                                [--table-friction T] [--data data/tr] [--trials 48] [--offsets 0 2 3 4 5]
+                                [--table-friction T] [--grasp-height KIND=H ...] [--data data/tr]
+                                [--trials 48] [--offsets 0 2 3 4 5]
 
 Each trial's plan is executed in the scene with a constant offset added to the seven arm joints
 from the start of the reach (step 66, ramped in over 10 steps): every joint drawn uniformly in
@@ -11,7 +12,10 @@ it shows how much of the closed-loop misses a wider hand would forgive (docs/eva
 item 17). `--hold-force` squeezes harder once the hand has closed on a box, `--lift-speed K`
 plays the lift K times faster (the network lifts faster than the tutor, item 17), `--table-friction`
 sets the table's lateral friction (a box pushed by the first pad to touch it slides instead of
-tipping over; docs/scene.md). Prints a table with the failures' reasons and writes
+tipping over; docs/scene.md), `--grasp-height tall=0.03` has the tutor plan every trial again with
+the grasp centre that high above the table for that kind (`tutor.GRASP_HEIGHT`; a plan the tutor
+marks infeasible counts as a failure; with the default heights the replans are the recorded plans).
+Prints a table with the failures' reasons and writes
 `bench/grasp_slack.json` (or `--out`).
 """
 
@@ -33,6 +37,8 @@ def main() -> None:
     ap.add_argument("--hand-force", type=float, default=None, help="N m per finger joint (default: SceneConfig's)")
     ap.add_argument("--hold-force", type=float, default=None, help="N m per finger joint once closed on a box (default: SceneConfig's)")
     ap.add_argument("--table-friction", type=float, default=None, help="the table's lateral friction (default: SceneConfig's)")
+    ap.add_argument("--grasp-height", nargs="+", default=[], metavar="KIND=H",
+                    help="replan with the grasp centre H m above the table for KIND (tall, long)")
     ap.add_argument("--lift-speed", type=float, default=1.0, help="the lift (steps 106-120) played this many times faster, then held")
     ap.add_argument("--data", type=Path, default=Path("data/tr"))
     ap.add_argument("--trials", type=int, default=48)
@@ -54,8 +60,27 @@ def main() -> None:
     dirs = rng.uniform(-1.0, 1.0, (len(idx), len(ARM_JOINTS)))
     ramp = np.clip((np.arange(120) - 65 + 1) / 10.0, 0.0, 1.0)[:, None]  # 0 before step 66, 1 from 75
     lift = np.minimum(105 + np.ceil((np.arange(106, 121) - 105) * a.lift_speed), 120).astype(int) - 1  # rows
+    plans = [ts.commands[i].numpy().astype(np.float64) for i in idx]
+    heights = {k: float(h) for k, h in (g.split("=", 1) for g in a.grasp_height)}
+    if heights:  # the tutor plans again with the changed grasp heights
+        from vmdnn_cli import tutor as tutor_mod
+
+        unknown = set(heights) - set(tutor_mod.GRASP_HEIGHT)
+        if unknown:
+            ap.error(f"--grasp-height: unknown kind {', '.join(sorted(unknown))} (tall, long)")
+        tutor_mod.GRASP_HEIGHT.update(heights)
+        tutor = tutor_mod.Tutor()
+        made = [tutor.plan(ts.specs[i]) for i in idx]
+        tutor.close()
+        plans = [p.commands.astype(np.float64) for p in made]
+        infeasible = {k for k, p in enumerate(made) if not p.feasible}
+        changed = sum(not np.allclose(p, ts.commands[i].numpy(), atol=1e-3) for p, i in zip(plans, idx))
+        print(f"replanned with grasp heights {heights}: {len(infeasible)} infeasible, {changed} of {len(idx)} changed")
+    else:
+        infeasible = set()
     out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hold_force": a.hold_force,
-           "table_friction": a.table_friction, "lift_speed": a.lift_speed, "hands": {}}
+           "table_friction": a.table_friction, "lift_speed": a.lift_speed, "grasp_height": heights,
+           "infeasible": len(infeasible), "hands": {}}
     for spread in spreads:
         robot.SPREAD = spread  # before the scene derives the URDF (the cache key includes it)
         forces = {k: v for k, v in (("hand_force", a.hand_force), ("hold_force", a.hold_force),
@@ -67,7 +92,10 @@ def main() -> None:
         for m in a.offsets:
             ok, why = 0, collections.Counter()
             for k, i in enumerate(idx):
-                cmds = ts.commands[i].numpy().astype(np.float64)
+                if k in infeasible:
+                    why["the tutor found no plan"] += 1
+                    continue
+                cmds = plans[k].copy()
                 cmds[105:] = cmds[lift]
                 cmds[:, : len(ARM_JOINTS)] += ramp * dirs[k] * m
                 env.reset(options={"spec": ts.specs[i]})

@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 from vmdnn_cli.cli import app
 from vmdnn_cli.errors import VMDNNError
-from vmdnn_cli.reproduce import QUICK, get_plan, reproduce, stages
+from vmdnn_cli.reproduce import FULL, QUICK, get_plan, reproduce, stages
 from vmdnn_cli.results_page import write_results_page
 from vmdnn_cli.train_config import DaggerConfig
 from vmdnn_cli.training import load_checkpoint
@@ -30,15 +30,23 @@ TINY = {
 
 def test_quick_plan_and_bad_input():
     assert stages(QUICK)[0] == "collect:tr" and stages(QUICK)[-1] == "results"
-    assert "train:mstnn-slow" in stages(QUICK) and "collect:tr-perturbed" in stages(QUICK)
-    assert stages(QUICK).index("train:cnn-fast") < stages(QUICK).index("dagger:cnn-fast") < stages(QUICK).index(
+    assert "train:mstnn-slow" in stages(QUICK)
+    # the quick chain is the full one; perturbed executions and DAgger are off in both (measured)
+    assert stages(QUICK) == stages(FULL)
+    assert not [s for s in stages(FULL) if s.startswith("dagger:") or s.endswith("-perturbed")]
+    both = get_plan("full", dagger_rounds=3, perturbed=2)
+    assert both.dagger.rounds == 3 and both.dagger.epochs_per_round == FULL.dagger.epochs_per_round == 300
+    assert get_plan("quick", dagger_rounds=2).dagger.epochs_per_round == 5
+    assert "collect:tr-perturbed" in stages(both)
+    assert stages(both).index("train:cnn-fast") < stages(both).index("dagger:cnn-fast") < stages(both).index(
         "eval:cnn-fast"
     )
     with pytest.raises(VMDNNError, match="unknown reproduction plan"):
         get_plan("tiny")
-    result = CliRunner().invoke(app, ["reproduce", "--quick", "--workers", "0"])
-    assert result.exit_code != 0 and "Traceback" not in result.output
-    assert len(result.output.strip().splitlines()) == 1
+    for bad in (["--workers", "0"], ["--dagger-rounds", "-1"], ["--perturbed", "-2"]):
+        result = CliRunner().invoke(app, ["reproduce", "--quick", *bad])
+        assert result.exit_code != 0 and "Traceback" not in result.output
+        assert len(result.output.strip().splitlines()) == 1, bad
 
 
 def test_reproduce_runs_every_stage_then_resumes(tmp_path):

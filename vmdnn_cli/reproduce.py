@@ -1,8 +1,13 @@
 """`vmdnn reproduce`: the whole study in one resumable chain, ending in a results page.
 
-    collect (all splits + perturbed TR) -> pretrain x4 -> train x4 -> DAgger rounds x4 -> eval x4
-    -> occlude -> analyze -> results page (Table 1, Table 2, Fig. 3 beside the paper's numbers,
-    the DAgger rounds, the figures, the machine)
+    collect (all splits) -> pretrain x4 -> train x4 -> eval x4 -> occlude -> analyze -> results page
+    (Table 1, Table 2, Fig. 3 beside the paper's numbers, the figures, the machine)
+
+The default chain is the recipe docs/results.md measures. Two stages that are not in the paper and
+did not help the current scene and hand are off by default and can be put back: perturbed TR
+executions (`perturbed=N`, `vmdnn reproduce --perturbed N`; the eighteenth session, docs/evaluation.md)
+and DAgger rounds between train and eval (`dagger=DaggerConfig(rounds=K)`, `--dagger-rounds K`;
+two seeds of mstnn-slow, the twenty-first session: no split gained, 45 minutes a condition).
 
 Two named plans: `FULL` (the paper's scale; data/, runs/, docs/results.md; hours on a 2-core CPU)
 and `QUICK` (the same chain at a small scale in a few minutes; data/quick/, runs/quick/,
@@ -44,12 +49,13 @@ class ReproducePlan:
         default_factory=lambda: {s: None for s in ("tr", "pretrain", "obj", "sub", "objxsub")}
     )
     """split -> first N configurations (None: the whole split; pretrain: N grasps and N clips)."""
-    perturbed: int = 2
-    """Perturbed executions of each TR trial (`vmdnn collect --perturbed`)."""
+    perturbed: int = 0
+    """Perturbed executions of each TR trial (`vmdnn collect --perturbed`; 0: none, the measured default)."""
     pretrain_epochs: int | None = None  # None: pretraining's defaults
     train_epochs: int | None = None  # None: the default recipe's
-    dagger: DaggerConfig = field(default_factory=DaggerConfig)
-    """DAgger rounds on each trained run before it is evaluated (`vmdnn dagger`; rounds=0: none)."""
+    dagger: DaggerConfig = field(default_factory=lambda: DaggerConfig(rounds=0))
+    """DAgger rounds on each trained run before it is evaluated (`vmdnn dagger`; rounds=0: none, the
+    measured default)."""
     eval_trials: int | None = None  # None: 200 / 60 / 200 / 60
     occlusion_times: tuple[int, ...] = (51, 55, 61, 66, 86)
     occlusion_trials: int | None = None  # None: 80 TR, 60 OBJxSUB
@@ -73,10 +79,9 @@ QUICK = ReproducePlan(
     runs=Path("runs/quick"),
     results=Path("runs/quick/results.md"),
     collect_trials={"tr": 16, "pretrain": 8, "obj": 4, "sub": 8, "objxsub": 4},
-    perturbed=1,
     pretrain_epochs=5,
     train_epochs=20,
-    dagger=DaggerConfig(rounds=1, epochs_per_round=5),
+    dagger=DaggerConfig(rounds=0, epochs_per_round=5),  # `--dagger-rounds K`: K rounds of 5 epochs
     eval_trials=4,
     occlusion_times=(66, 86),
     occlusion_trials=4,
@@ -85,12 +90,20 @@ QUICK = ReproducePlan(
 PLANS = {"full": FULL, "quick": QUICK}
 
 
-def get_plan(name: str, **overrides) -> ReproducePlan:
+def get_plan(name: str, dagger_rounds: int | None = None, **overrides) -> ReproducePlan:
+    """A named plan with some settings replaced (None: the plan's); `dagger_rounds` replaces the
+    number of DAgger rounds only, keeping the plan's epochs per round and betas."""
     if name not in PLANS:
         raise VMDNNError(f"unknown reproduction plan '{name}'; choose one of {', '.join(PLANS)}")
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if "workers" in overrides and overrides["workers"] < 1:
         raise VMDNNError(f"--workers must be at least 1, got {overrides['workers']}")
+    if overrides.get("perturbed", 0) < 0:
+        raise VMDNNError(f"--perturbed must be 0 or more, got {overrides['perturbed']}")
+    if dagger_rounds is not None:
+        if dagger_rounds < 0:
+            raise VMDNNError(f"--dagger-rounds must be 0 or more, got {dagger_rounds}")
+        overrides["dagger"] = replace(PLANS[name].dagger, rounds=dagger_rounds)
     for k in ("data", "runs", "results"):
         if k in overrides:
             overrides[k] = Path(overrides[k])

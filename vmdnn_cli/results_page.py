@@ -92,7 +92,7 @@ def _dagger_table(runs: Path, conditions) -> list[str]:
                          _f((r.get("rollout_seconds") or 0) + (r.get("train_seconds") or 0), 0)])  # fmt: skip
     out = ["## DAgger rounds before the evaluation (not in the paper)", ""]
     if not rows:
-        return out + ["Not run (`vmdnn dagger`)."]
+        return out + ["Not run (off by default: `vmdnn reproduce --dagger-rounds K`, or `vmdnn dagger` on a run)."]
     return out + [
         ("Each round rolls the network out on the TR configurations (the scene executes beta x the "
          "tutor's plan + (1 - beta) x the network), keeps those images with the tutor's plan as the "

@@ -2,6 +2,7 @@
 
     vmdnn reproduce --quick          # small scale, a few minutes: data/quick, runs/quick/results.md
     vmdnn reproduce                  # the paper's scale: data/, runs/, docs/results.md (hours)
+    vmdnn reproduce --dagger-rounds 3 --perturbed 2   # with the two stages off by default
 
 Parses options and calls `reproduce.reproduce`; one progress bar per stage; finished stages are
 skipped, so the same command resumes an interrupted reproduction.
@@ -32,6 +33,14 @@ def register(app: typer.Typer) -> None:
             typer.Option(help="Results page (default: docs/results.md, or runs/quick/results.md).", show_default=False),
         ] = None,
         workers: Annotated[int, typer.Option(help="Worker processes for collection and rollouts.")] = 2,
+        dagger_rounds: Annotated[
+            int | None,
+            typer.Option(help="DAgger rounds on each condition before its eval (default 0: measured not to help).", show_default=False),
+        ] = None,
+        perturbed: Annotated[
+            int | None,
+            typer.Option(help="Perturbed executions of each TR trial to train with (default 0: measured not to help).", show_default=False),
+        ] = None,
         page_only: Annotated[
             bool, typer.Option("--page-only", help="Only (re)write the results page from the files present.")
         ] = False,
@@ -39,7 +48,8 @@ def register(app: typer.Typer) -> None:
         from vmdnn_cli.reproduce import get_plan, reproduce, write_page
 
         with user_errors():
-            plan = get_plan("quick" if quick else "full", data=data, runs=runs, results=results, workers=workers)
+            plan = get_plan("quick" if quick else "full", data=data, runs=runs, results=results, workers=workers,
+                            dagger_rounds=dagger_rounds, perturbed=perturbed)  # fmt: skip
             if page_only:
                 console.print("wrote " + ", ".join(str(f) for f in write_page(plan)))
                 return
