@@ -1,7 +1,7 @@
 """How much arm error a grasp forgives: the tutor's recorded TR plans executed with the arm off.
 
     python bench/grasp_slack.py [--spread 0.013] [--hand-force F] [--hold-force H] [--lift-speed K]
-                                [--table-friction T] [--grasp-height KIND=H ...] [--data data/tr]
+                                [--table-friction T] [--scene FIELD=V ...] [--grasp-height KIND=H ...] [--data data/tr]
                                 [--trials 48] [--offsets 0 2 3 4 5]
 
 Each trial's plan is executed in the scene with a constant offset added to the seven arm joints
@@ -12,7 +12,8 @@ it shows how much of the closed-loop misses a wider hand would forgive (docs/eva
 item 17). `--hold-force` squeezes harder once the hand has closed on a box, `--lift-speed K`
 plays the lift K times faster (the network lifts faster than the tutor, item 17), `--table-friction`
 sets the table's lateral friction (a box pushed by the first pad to touch it slides instead of
-tipping over; docs/scene.md), `--grasp-height tall=0.03` has the tutor plan every trial again with
+tipping over; docs/scene.md), `--scene FIELD=V` sets any numeric `SceneConfig` field (e.g.
+`object_friction=0.5 finger_friction=8`: the same grip, a box that slides on the table), `--grasp-height tall=0.03` has the tutor plan every trial again with
 the grasp centre that high above the table for that kind (`tutor.GRASP_HEIGHT`; a plan the tutor
 marks infeasible counts as a failure; with the default heights the replans are the recorded plans).
 Prints a table with the failures' reasons and writes
@@ -37,6 +38,7 @@ def main() -> None:
     ap.add_argument("--hand-force", type=float, default=None, help="N m per finger joint (default: SceneConfig's)")
     ap.add_argument("--hold-force", type=float, default=None, help="N m per finger joint once closed on a box (default: SceneConfig's)")
     ap.add_argument("--table-friction", type=float, default=None, help="the table's lateral friction (default: SceneConfig's)")
+    ap.add_argument("--scene", nargs="+", default=[], metavar="FIELD=V", help="SceneConfig fields to set")
     ap.add_argument("--grasp-height", nargs="+", default=[], metavar="KIND=H",
                     help="replan with the grasp centre H m above the table for KIND (tall, long)")
     ap.add_argument("--lift-speed", type=float, default=1.0, help="the lift (steps 106-120) played this many times faster, then held")
@@ -79,12 +81,17 @@ def main() -> None:
     else:
         infeasible = set()
     out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hold_force": a.hold_force,
-           "table_friction": a.table_friction, "lift_speed": a.lift_speed, "grasp_height": heights,
+           "table_friction": a.table_friction, "scene": a.scene, "lift_speed": a.lift_speed, "grasp_height": heights,
            "infeasible": len(infeasible), "hands": {}}
     for spread in spreads:
         robot.SPREAD = spread  # before the scene derives the URDF (the cache key includes it)
         forces = {k: v for k, v in (("hand_force", a.hand_force), ("hold_force", a.hold_force),
                                     ("table_friction", a.table_friction)) if v is not None}  # fmt: skip
+        for item in a.scene:
+            name, _, value = item.partition("=")
+            if not isinstance(getattr(SceneConfig(), name, None), (int, float)) or not value:
+                ap.error(f"--scene {item}: not FIELD=V with a numeric SceneConfig field")
+            forces[name] = type(getattr(SceneConfig(), name))(float(value))
         cfg = SceneConfig(**forces)
         env = VMDNNScene(cfg)
         t0 = time.perf_counter()

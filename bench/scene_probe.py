@@ -2,13 +2,15 @@
 
     python bench/scene_probe.py runs/mstnn-slow --field object_mass --values 0.05 0.1 0.2
     python bench/scene_probe.py runs/mstnn-slow --field hold_force --values 1.5 3 5 [--no-tutor]
+    python bench/scene_probe.py runs/mstnn-slow --field object_friction,finger_friction --values 2,2 0.5,8
 
 Rolls the run out closed loop on the split's first `--trials` configurations (the eval's specs,
 seed 0) once per value of the `SceneConfig` field (everything else the default), and executes
 the tutor's own plans in the same scenes (the plans are kinematic: the setting does not change
 them), then prints success, confusions and the failure reasons per value, and which trials the
 later values keep or lose against the first. The same network and trials each time, so the
-difference is the setting. Writes `<run>/scene_probe_<field>.json`. The network was trained in
+difference is the setting; several fields (comma-separated) change together, each value then one
+number per field. Writes `<run>/scene_probe_<field>.json` (fields joined by "+"). The network was trained in
 the default scene; what a value does to its images (none for masses and forces) is not retrained.
 """
 
@@ -54,15 +56,26 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path)
-    ap.add_argument("--field", required=True, help="a SceneConfig field, e.g. object_mass, hold_force")
-    ap.add_argument("--values", type=float, nargs="+", required=True, help="the first is the baseline")
+    ap.add_argument("--field", required=True, help="SceneConfig field(s), e.g. object_mass, or a,b")
+    ap.add_argument("--values", nargs="+", required=True, help="the first is the baseline; a,b for two fields")
     ap.add_argument("--split", default="tr")
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--no-tutor", action="store_true", help="skip the tutor's plans")
     a = ap.parse_args()
-    default = getattr(SceneConfig(), a.field, None)
-    if a.field not in {f.name for f in dataclasses.fields(SceneConfig)} or not isinstance(default, (int, float)):
-        ap.error(f"--field {a.field}: not a numeric SceneConfig field")
+    fields = a.field.split(",")
+    names = {f.name for f in dataclasses.fields(SceneConfig)}
+    for name in fields:
+        if name not in names or not isinstance(getattr(SceneConfig(), name), (int, float)):
+            ap.error(f"--field {name}: not a numeric SceneConfig field")
+    settings = []
+    for value in a.values:
+        parts = value.split(",")
+        if len(parts) != len(fields):
+            ap.error(f"--values {value}: {len(fields)} comma-separated numbers expected, one per field")
+        try:
+            settings.append({f: type(getattr(SceneConfig(), f))(float(v)) for f, v in zip(fields, parts)})
+        except ValueError:
+            ap.error(f"--values {value}: not numbers")
     torch.set_num_threads(1)
     model, _ = load_model(a.run / "model.pt")
     model.eval()
@@ -72,10 +85,9 @@ def main() -> None:
         tutor = Tutor()
         plans = np.stack([tutor.plan(s).commands for s in specs]).astype(np.float32)
         tutor.close()
-    kind = type(default)
     out = {"run": str(a.run), "field": a.field, "split": a.split, "trials": len(specs), "values": {}}
-    for value in a.values:
-        envs = [VMDNNScene(SceneConfig(**{a.field: kind(value)})) for _ in range(BATCH_SIZE)]
+    for value, setting in zip(a.values, settings):
+        envs = [VMDNNScene(SceneConfig(**setting)) for _ in range(BATCH_SIZE)]
         t0, row = time.perf_counter(), {}
         for who in ("network", "tutor"):
             if who == "tutor" and plans is None:
@@ -89,17 +101,17 @@ def main() -> None:
         for env in envs:
             env.close()
         row["seconds"] = round(time.perf_counter() - t0, 1)
-        out["values"][str(value)] = row
+        out["values"][value] = row
         for who in ("network", "tutor"):
             if who in row:
                 r = row[who]
-                print(f"{a.field} {value:g} {who}: {r['success_pct']:.1f} % of {len(r['success'])}, "
+                print(f"{a.field} {value} {who}: {r['success_pct']:.1f} % of {len(r['success'])}, "
                       f"{r['confusions']} confusions, {r['reasons']}", flush=True)  # fmt: skip
         print(f"  ({row['seconds']:.0f} s)", flush=True)
     for who in ("network", "tutor"):
         if all(who in r for r in out["values"].values()) and len(a.values) > 1:
             _compare(out["values"], who)
-    path = a.run / f"scene_probe_{a.field}.json"
+    path = a.run / f"scene_probe_{a.field.replace(',', '+')}.json"
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {path}")
 
