@@ -7,7 +7,7 @@ The default chain is the recipe docs/results.md measures. Two stages that are no
 did not help the current scene and hand are off by default and can be put back: perturbed TR
 executions (`perturbed=N`, `vmdnn reproduce --perturbed N`; the eighteenth session, docs/evaluation.md)
 and DAgger rounds between train and eval (`dagger=DaggerConfig(rounds=K)`, `--dagger-rounds K`;
-two seeds of mstnn-slow, the twenty-first session: no split gained, 45 minutes a condition).
+three seeds of mstnn-slow, the twenty-first session: no split gained, 45 minutes a condition).
 
 Two named plans: `FULL` (the paper's scale; data/, runs/, docs/results.md; hours on a 2-core CPU)
 and `QUICK` (the same chain at a small scale in a few minutes; data/quick/, runs/quick/,
