@@ -83,16 +83,17 @@ def main() -> None:
     out = {"trials": len(idx), "offsets_deg": a.offsets, "hand_force": a.hand_force, "hold_force": a.hold_force,
            "table_friction": a.table_friction, "scene": a.scene, "lift_speed": a.lift_speed, "grasp_height": heights,
            "infeasible": len(infeasible), "hands": {}}
+    settings = {k: v for k, v in (("hand_force", a.hand_force), ("hold_force", a.hold_force),
+                                  ("table_friction", a.table_friction)) if v is not None}  # fmt: skip
+    default = SceneConfig()
+    for item in a.scene:
+        name, _, value = item.partition("=")
+        if not isinstance(getattr(default, name, None), (int, float)) or not value:
+            ap.error(f"--scene {item}: not FIELD=V with a numeric SceneConfig field")
+        settings[name] = type(getattr(default, name))(float(value))
+    cfg = SceneConfig(**settings)  # the same scene settings for every hand compared
     for spread in spreads:
         robot.SPREAD = spread  # before the scene derives the URDF (the cache key includes it)
-        forces = {k: v for k, v in (("hand_force", a.hand_force), ("hold_force", a.hold_force),
-                                    ("table_friction", a.table_friction)) if v is not None}  # fmt: skip
-        for item in a.scene:
-            name, _, value = item.partition("=")
-            if not isinstance(getattr(SceneConfig(), name, None), (int, float)) or not value:
-                ap.error(f"--scene {item}: not FIELD=V with a numeric SceneConfig field")
-            forces[name] = type(getattr(SceneConfig(), name))(float(value))
-        cfg = SceneConfig(**forces)
         env = VMDNNScene(cfg)
         t0 = time.perf_counter()
         rates, reasons = [], []

@@ -62,10 +62,10 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--no-tutor", action="store_true", help="skip the tutor's plans")
     a = ap.parse_args()
-    fields = a.field.split(",")
+    fields, default = a.field.split(","), SceneConfig()
     names = {f.name for f in dataclasses.fields(SceneConfig)}
     for name in fields:
-        if name not in names or not isinstance(getattr(SceneConfig(), name), (int, float)):
+        if name not in names or not isinstance(getattr(default, name), (int, float)):
             ap.error(f"--field {name}: not a numeric SceneConfig field")
     settings = []
     for value in a.values:
@@ -73,7 +73,7 @@ def main() -> None:
         if len(parts) != len(fields):
             ap.error(f"--values {value}: {len(fields)} comma-separated numbers expected, one per field")
         try:
-            settings.append({f: type(getattr(SceneConfig(), f))(float(v)) for f, v in zip(fields, parts)})
+            settings.append({f: type(getattr(default, f))(float(v)) for f, v in zip(fields, parts)})
         except ValueError:
             ap.error(f"--values {value}: not numbers")
     torch.set_num_threads(1)
