@@ -143,11 +143,36 @@ def test_virtual_subjects_stay_inside_the_training_ranges():
         a, render_clip("long", "v7", seed=1)
     )
     assert np.abs(a.astype(int) - render_clip("long", "v8", seed=1)).mean() > 1.0
-    for bad in ("v", "v07", "vx", "w3", "v-1"):
+    for bad in ("v", "v07", "vx", "x3", "v-1", "w", "w07"):
         with pytest.raises(VMDNNError, match="unknown subject"):
             get_subject(bad)
     with pytest.raises(VMDNNError, match="non-negative"):
         virtual_subject(-1)
+
+
+def test_wide_virtual_subjects_reach_beyond_the_training_ranges():
+    """w<k> draws inside the widened ranges (twice the seven's width, the same middle, kept valid),
+    reaches beyond the seven on every ranged axis, renders like the rest, and is not v<k>."""
+    from vmdnn_cli.subjects import WIDE_SPREAD, get_subject, training_ranges, virtual_subject, wide_ranges
+
+    narrow, wide = training_ranges(), wide_ranges()
+    assert WIDE_SPREAD == 2.0 and set(wide) == set(narrow)
+    for key, (lo, hi) in narrow.items():
+        assert wide[key][0] <= lo and wide[key][1] >= hi and (wide[key][0] < lo or wide[key][1] > hi), key
+    assert wide["offset"] == (0.0, 10.0) and wide["height"] == pytest.approx((0.88, 1.08))
+    people = [virtual_subject(k, wide=True) for k in range(60)]
+    beyond = set()
+    for w in people:
+        assert w.name.startswith("w") and w.peak + w.hold < 1
+        for key, (lo, hi) in wide.items():
+            assert lo - 1e-9 <= getattr(w, key) <= hi + 1e-9 or key == "hold", (w.name, key)
+            if not narrow[key][0] <= getattr(w, key) <= narrow[key][1]:
+                beyond.add(key)
+    assert beyond == set(narrow) - {"sleeve"} or beyond == set(narrow)  # sleeve's range tops out at 1
+    assert get_subject("w7") == virtual_subject(7, wide=True) != virtual_subject(7)
+    a = render_clip("tall", "w7", seed=1)
+    assert a.shape == (CLIP_FRAMES, FRAME_SIZE[1], FRAME_SIZE[0])
+    assert np.abs(a.astype(int) - render_clip("tall", "v7", seed=1)).mean() > 1.0
 
 
 def test_screen_frames_follow_the_start_offset():

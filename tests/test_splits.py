@@ -103,6 +103,9 @@ def test_virtual_split_is_gesture_clips_by_virtual_subjects():
     assert not set(by_subject) & set(TRAINING_SUBJECTS + NOVEL_SUBJECTS)
     other = {s.subject for s in make_split("virtual", seed=1)}
     assert len(other) == 100 and not other & set(by_subject)  # another seed, other people
+    wide = make_split("wide")  # the same numbering, by the wide virtual subjects
+    assert len(wide) == 400 and make_split("wide", n=10) == wide[:10] and {s.split for s in wide} == {"wide"}
+    assert [(s.gesture, s.subject) for s in wide] == [(s.gesture, "w" + s.subject[1:]) for s in virtual]
 
 
 def test_random_placements_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path, monkeypatch):

@@ -9,11 +9,13 @@
 | pretrain | single-object grasps without gesture, then gesture clips watched from home | training subjects |
 | cued | 200 single-object grasps at random places, each cued by a gesture that means the object | training subjects |
 | virtual | 400 gesture clips watched from home: 100 virtual subjects x the 4 gestures | virtual subjects |
+| wide | the same, by 100 wide virtual subjects | wide virtual subjects |
 
-The cued and virtual splits are not in the paper. Cued: rehearsal grasps that look like TR trials
+The cued, virtual and wide splits are not in the paper. Cued: rehearsal grasps that look like TR trials
 while the gesture plays (the screen lit, a subject gesturing), where the pretrain grasps face a dark
 screen. Virtual: screens to paste over training trials (`vmdnn train --donors`), performed by
-people drawn inside the training subjects' ranges (`subjects.virtual_subject`; docs/training.md).
+people drawn inside the training subjects' ranges (`subjects.virtual_subject`; docs/training.md);
+wide: the same with every range widened (`subjects.wide_ranges`), people beyond the seven.
 
 The same seed gives the same specs. Random placements are kept only when both objects are
 reachable with a feasible tutor plan and do not overlap.
@@ -37,7 +39,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.gestures import NOVEL_SUBJECTS, TRAINING_SUBJECTS
 from vmdnn_cli.scene_config import OBJECT_SIZES, ORIENTATIONS, SceneConfig, world_yaw
 from vmdnn_cli.spec import GESTURES, OBJECT_KINDS, SPLITS, ObjectSpec, TrialSpec
-from vmdnn_cli.subjects import VIRTUAL_PREFIX
+from vmdnn_cli.subjects import VIRTUAL_PREFIX, WIDE_PREFIX
 
 # The 5 pair locations of TR: (x, y of the left object, y of the right object), metres; the 10
 # positions lie in the band where the iCub's right hand can present its pinch at every orientation.
@@ -197,14 +199,16 @@ def pretrain_specs(seed: int, n_grasps: int = PRETRAIN_GRASPS, takes: int = PRET
     return grasps + clips
 
 
-def virtual_specs(seed: int, n: int = VIRTUAL_CLIPS) -> list[TrialSpec]:
+def virtual_specs(seed: int, n: int = VIRTUAL_CLIPS, wide: bool = False) -> list[TrialSpec]:
     """n gesture clips watched from home (kind "gesture"): clip i is gesture i mod 4 by virtual
-    subject i // 4 of this seed, so every virtual subject performs the four gestures."""
+    subject i // 4 of this seed, so every virtual subject performs the four gestures. `wide`: the
+    wide split, by wide virtual subjects ("w<k>") instead."""
+    split, prefix = ("wide", WIDE_PREFIX) if wide else ("virtual", VIRTUAL_PREFIX)
     if seed < 0 or seed * VIRTUAL_STRIDE + n // len(GESTURES) >= (seed + 1) * VIRTUAL_STRIDE:
-        raise VMDNNError(f"virtual split: seed {seed} and {n} clips do not fit its subject numbering")
+        raise VMDNNError(f"{split} split: seed {seed} and {n} clips do not fit its subject numbering")
     return [
-        TrialSpec("virtual", i, seed, GESTURES[i % len(GESTURES)],
-                  f"{VIRTUAL_PREFIX}{seed * VIRTUAL_STRIDE + i // len(GESTURES)}", ())
+        TrialSpec(split, i, seed, GESTURES[i % len(GESTURES)],
+                  f"{prefix}{seed * VIRTUAL_STRIDE + i // len(GESTURES)}", ())
         for i in range(n)
     ]  # fmt: skip
 
@@ -269,8 +273,8 @@ def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpe
         specs = tr_specs(seed)
     elif split == "sub":
         specs = tr_specs(seed, "sub", NOVEL_SUBJECTS)
-    elif split == "virtual":
-        return virtual_specs(seed, VIRTUAL_CLIPS if n is None else n)
+    elif split in ("virtual", "wide"):
+        return virtual_specs(seed, VIRTUAL_CLIPS if n is None else n, wide=split == "wide")
     elif split == "cued":
         return _cached(split, seed, n, lambda: cued_specs(seed, n or CUED_GRASPS))
     elif split in ("obj", "objxsub"):

@@ -8,8 +8,11 @@ slower, larger movements, later start, more jitter) while doing the same four ge
 
 A virtual subject (`virtual_subject(k)`, named "v<k>"; not in the paper) draws every parameter
 uniformly inside the training subjects' range of it (the hand among theirs): new combinations of
-what the seven show, never beyond it, so `n1` stays outside on the same axes. They are screen
-donors for training (the virtual split, docs/training.md), never test subjects.
+what the seven show, never beyond it, so `n1` stays outside on the same axes. A wide virtual subject
+(`virtual_subject(k, wide=True)`, "w<k>"; not in the paper) draws every parameter in that range
+widened to WIDE_SPREAD times its width about its middle (kept valid): people beyond the seven on
+every axis at once, as domain randomisation. Both are screen donors for training (the virtual and
+wide splits, docs/training.md), never test subjects.
 
     >>> from vmdnn_cli.subjects import SUBJECTS, TRAINING_SUBJECTS, get_subject
     >>> get_subject("n1").height < min(SUBJECTS[s].height for s in TRAINING_SUBJECTS)
@@ -97,6 +100,8 @@ NOVEL_SUBJECTS = ("n1",)
 
 
 VIRTUAL_PREFIX = "v"  # virtual subjects are "v0", "v1", ...
+WIDE_PREFIX = "w"  # wide virtual subjects are "w0", "w1", ...
+WIDE_SPREAD = 2.0  # a wide virtual subject's ranges: the training range's width times this, same middle
 _APPEARANCE = ("name", "hand")  # the fields not drawn from a numeric range
 
 
@@ -110,13 +115,33 @@ def training_ranges() -> dict[str, tuple[float, float]]:
     }
 
 
-def virtual_subject(k: int) -> Subject:
+def wide_ranges(spread: float = WIDE_SPREAD) -> dict[str, tuple[float, float]]:
+    """training_ranges() widened to `spread` times their width about the same middle, clipped to
+    what a Subject accepts (intensities 0..255, offset 0..10 steps, sizes and times above 0)."""
+    out = {}
+    for name, (lo, hi) in training_ranges().items():
+        mid, half = (lo + hi) / 2, (hi - lo) * spread / 2
+        lo, hi = mid - half, mid + half
+        if name in ("clothing", "skin", "hair", "background"):
+            lo, hi = max(lo, 0.0), min(hi, 255.0)
+        elif name == "offset":
+            lo, hi = max(lo, 0.0), min(hi, float(GESTURE_STEPS - CLIP_FRAMES))
+        elif name in ("end", "sleeve"):
+            lo, hi = max(lo, 0.0), min(hi, 1.0)
+        elif name not in ("x_offset",):
+            lo = max(lo, 0.01)
+        out[name] = (lo, hi)
+    return out
+
+
+def virtual_subject(k: int, wide: bool = False) -> Subject:
     """Virtual subject k ("v<k>"): every numeric parameter drawn uniformly in the training subjects'
-    range (integers rounded), the hand among the training subjects' hands; the same k, the same person."""
+    range (integers rounded), the hand among the training subjects' hands; the same k, the same person.
+    `wide`: wide virtual subject k ("w<k>"), drawn in `wide_ranges()` instead, from its own stream."""
     if not isinstance(k, (int, np.integer)) or k < 0:
         raise VMDNNError(f"virtual subject index {k!r} must be a non-negative integer")
-    rng = np.random.default_rng([int(k), 0x5B1EC7])
-    values, ranges = {}, training_ranges()
+    rng = np.random.default_rng([int(k), 0x5B1EC7] + ([0x171DE] if wide else []))
+    values, ranges = {}, (wide_ranges() if wide else training_ranges())
     for f in dataclasses.fields(Subject):
         if f.name in _APPEARANCE:
             continue
@@ -124,17 +149,21 @@ def virtual_subject(k: int) -> Subject:
         values[f.name] = round(v) if f.type == "int" else round(v, 4)
     values["hold"] = min(values["hold"], 0.97 - values["peak"])
     hands = sorted({SUBJECTS[s].hand for s in TRAINING_SUBJECTS})
-    return Subject(name=f"{VIRTUAL_PREFIX}{int(k)}", hand=hands[int(rng.integers(len(hands)))], **values)
+    prefix = WIDE_PREFIX if wide else VIRTUAL_PREFIX
+    return Subject(name=f"{prefix}{int(k)}", hand=hands[int(rng.integers(len(hands)))], **values)
 
 
 def get_subject(subject: str | Subject) -> Subject:
-    """The `Subject` named `subject` (or `subject` itself): a table row or a virtual subject "v<k>";
-    VMDNNError for an unknown name."""
+    """The `Subject` named `subject` (or `subject` itself): a table row, a virtual subject "v<k>" or
+    a wide one "w<k>"; VMDNNError for an unknown name."""
     if isinstance(subject, Subject):
         return subject
     if subject in SUBJECTS:
         return SUBJECTS[subject]
-    digits = subject[len(VIRTUAL_PREFIX) :] if isinstance(subject, str) and subject.startswith(VIRTUAL_PREFIX) else ""
-    if digits.isdigit() and digits == str(int(digits)):
-        return virtual_subject(int(digits))
-    raise VMDNNError(f"unknown subject {subject!r}; expected one of {', '.join(SUBJECTS)} or v<k> (virtual)")
+    for prefix in (VIRTUAL_PREFIX, WIDE_PREFIX):
+        digits = subject[len(prefix) :] if isinstance(subject, str) and subject.startswith(prefix) else ""
+        if digits.isdigit() and digits == str(int(digits)):
+            return virtual_subject(int(digits), wide=prefix == WIDE_PREFIX)
+    raise VMDNNError(
+        f"unknown subject {subject!r}; expected one of {', '.join(SUBJECTS)}, v<k> (virtual) or w<k> (wide virtual)"
+    )
