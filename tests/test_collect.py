@@ -60,6 +60,10 @@ def test_virtual_split_collects_clips_of_virtual_subjects(tmp_path):
     assert a.images.shape == (50, 48, 64) and (a.spec.subject, a.spec.gesture) == ("v0", "left")
     assert (b.spec.subject, b.spec.gesture) == ("v0", "right")
     assert np.abs(a.images[30].astype(int) - b.images[30]).mean() > 0.5  # the screen plays the gesture
+    s = collect(CollectConfig(split="wide", trials=1, out=tmp_path, workers=1))  # the wide split: w<k>
+    w = read_trial(tmp_path / "wide" / "gesture_0000.mcap")
+    assert s.written == 1 and (w.spec.split, w.spec.subject, w.spec.gesture) == ("wide", "w0", "left")
+    assert np.abs(w.images[30].astype(int) - a.images[30]).mean() > 0.5  # another person
 
 
 def _one_line_error(result):

@@ -221,7 +221,7 @@ def register(app: typer.Typer) -> None:
             str | None,
             typer.Option(
                 help="More gesture-clip folders (comma-separated) whose clips join the screen swap's "
-                "donors, e.g. data/virtual (`vmdnn collect --split virtual`; default: none).",
+                "donors, e.g. data/virtual or data/wide (`vmdnn collect --split virtual|wide`; default: none).",
                 show_default=False,
             ),
         ] = None,
