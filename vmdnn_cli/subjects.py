@@ -31,6 +31,7 @@ from vmdnn_cli.errors import VMDNNError
 CLIP_FRAMES = 40  # frames of one gesture clip (§IV-C)
 GESTURE_STEPS = 50  # model steps of the gesture phase (DESIGN.md, "A trial": steps 1-50)
 HANDS = ("outer", "right", "left")
+INTENSITIES = ("clothing", "skin", "hair", "background")  # Subject fields that are 0..255 grey levels
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ class Subject:
             raise VMDNNError(
                 f"subject {self.name!r}: offset {self.offset} outside 0..{GESTURE_STEPS - CLIP_FRAMES}"
             )
-        for key in ("clothing", "skin", "hair", "background"):
+        for key in INTENSITIES:
             if not 0 <= getattr(self, key) <= 255:
                 raise VMDNNError(f"subject {self.name!r}: {key} {getattr(self, key)} outside 0..255")
         if not (0 < self.peak and self.peak + self.hold < 1 and 0 <= self.end <= 1):
@@ -122,7 +123,7 @@ def wide_ranges(spread: float = WIDE_SPREAD) -> dict[str, tuple[float, float]]:
     for name, (lo, hi) in training_ranges().items():
         mid, half = (lo + hi) / 2, (hi - lo) * spread / 2
         lo, hi = mid - half, mid + half
-        if name in ("clothing", "skin", "hair", "background"):
+        if name in INTENSITIES:
             lo, hi = max(lo, 0.0), min(hi, 255.0)
         elif name == "offset":
             lo, hi = max(lo, 0.0), min(hi, float(GESTURE_STEPS - CLIP_FRAMES))
