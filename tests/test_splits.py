@@ -1,11 +1,15 @@
 """Trial specs of every split: sizes, balance, determinism, placement rules."""
 
 import collections
+import shutil
 
+import pytest
+
+from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.gestures import NOVEL_SUBJECTS, TRAINING_SUBJECTS
 from vmdnn_cli.scene_config import ORIENTATIONS, SceneConfig
 from vmdnn_cli.spec import GESTURES, TrialSpec
-from vmdnn_cli.splits import PAIR_LOCATIONS, make_split, overlap
+from vmdnn_cli.splits import PAIR_LOCATIONS, make_split, make_splits, overlap
 
 
 def test_tr_is_balanced_and_deterministic():
@@ -115,3 +119,15 @@ def test_random_placements_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path, m
     assert make_split("objxsub", n=1) == first
     cached.write_text("{not json")
     assert make_split("objxsub", n=1) == first
+
+
+def test_placed_splits_drawn_side_by_side_are_those_drawn_one_after_the_other(tmp_path, monkeypatch):
+    monkeypatch.setenv("VMDNN_CACHE", str(tmp_path))  # nothing cached: OBJ and OBJxSUB go to two processes
+    wanted = {"objxsub": 2, "tr": 3, "obj": 1}
+    both = make_splits(wanted, workers=2)
+    assert list(both) == list(wanted)
+    assert sorted(f.name.split("_n")[0] for f in (tmp_path / "splits").glob("*.json")) == ["obj_seed0", "objxsub_seed0"]
+    shutil.rmtree(tmp_path / "splits")
+    assert both == {s: make_split(s, n=n) for s, n in wanted.items()}
+    with pytest.raises(VMDNNError, match="at least 1"):
+        make_splits({"obj": 0}, workers=2)

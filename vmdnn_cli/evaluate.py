@@ -25,7 +25,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.rollout import BATCH_SIZE, RolloutPool, RolloutResult, RolloutTask
 from vmdnn_cli.rollout_journal import RolloutJournal
-from vmdnn_cli.splits import SPLIT_SIZES, make_split
+from vmdnn_cli.splits import SPLIT_SIZES, make_splits
 from vmdnn_cli.training import CHECKPOINT, load_checkpoint, write_json_atomic
 
 EVAL_SPLITS = ("tr", "obj", "sub", "objxsub")
@@ -91,10 +91,12 @@ def check_checkpoint(run_dir: Path, condition: str) -> tuple[Path, dict]:
 
 
 def make_specs(
-    splits: Sequence[str], seed: int, trials: int | None, counts: dict[str, int] | None = None
+    splits: Sequence[str], seed: int, trials: int | None, counts: dict[str, int] | None = None, workers: int = 1
 ) -> dict:
-    """{split: specs}: the first `trials` (or counts[split], or the whole split) of each split."""
-    return {s: make_split(s, seed, trials if trials is not None else (counts or {}).get(s)) for s in splits}
+    """{split: specs}: the first `trials` (or counts[split], or the whole split) of each split; OBJ
+    and OBJxSUB, when not cached, are drawn side by side on `workers` processes."""
+    wanted = {s: trials if trials is not None else (counts or {}).get(s) for s in splits}
+    return make_splits(wanted, seed, workers)
 
 
 def seed_everything(seed: int) -> None:
@@ -254,7 +256,7 @@ def evaluate(
     run_dir = Path(run_dir) if run_dir is not None else RUNS / condition
     ckpt_path, ckpt = check_checkpoint(run_dir, condition)
     seed_everything(seed)
-    specs = make_specs(splits, seed, trials)
+    specs = make_specs(splits, seed, trials, workers=workers)
     total = sum(len(v) for v in specs.values())
     if on_start is not None:
         on_start(total)

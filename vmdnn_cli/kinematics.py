@@ -21,6 +21,14 @@ from vmdnn_cli.robot import derive_urdf
 ARM = channels.ARM_JOINTS
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors: np.cross's own products and differences, without its axis handling
+    (np.cross was a quarter of the planning time; the result is bit-identical)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 class ArmKinematics:
     def __init__(self, link: str = "r_palm"):
         self.client = p.connect(p.DIRECT)
@@ -54,8 +62,8 @@ class ArmKinematics:
 
     def forward(self, q_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Palm position and rotation matrix for arm angles (degrees)."""
-        for j, v in zip(self.arm, np.radians(q_deg)):
-            p.resetJointState(self.robot, j, v, physicsClientId=self.client)
+        targets = [[v] for v in np.radians(q_deg).tolist()]  # one call for the 7 joints
+        p.resetJointStatesMultiDof(self.robot, self.arm, targets, physicsClientId=self.client)
         ls = p.getLinkState(self.robot, self.link, computeForwardKinematics=True, physicsClientId=self.client)
         return np.array(ls[4]), np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
 
@@ -81,12 +89,12 @@ class ArmKinematics:
             cur_p, cur_R = self.forward(np.degrees(q))
             err = [pos - cur_p]
             if rot is not None:  # small-angle rotation errors that align each axis
-                err.append(z_weight * np.cross(cur_R[:, 2], rot[:, 2]))
-                err.append(x_weight * np.cross(cur_R[:, 0], rot[:, 0]))
+                err.append(z_weight * _cross(cur_R[:, 2], rot[:, 2]))
+                err.append(x_weight * _cross(cur_R[:, 0], rot[:, 0]))
             e = np.concatenate(err)
             if np.linalg.norm(e) < 2e-4:
                 break
-            all_q = [p.getJointState(self.robot, j, physicsClientId=self.client)[0] for j in self.movable]
+            all_q = [s[0] for s in p.getJointStates(self.robot, self.movable, physicsClientId=self.client)]
             lin, ang = p.calculateJacobian(self.robot, self.link, (0, 0, 0), all_q, zeros, zeros,
                                            physicsClientId=self.client)  # fmt: skip
             J = self.base_R @ np.array(lin)[:, self.cols]

@@ -132,7 +132,9 @@ def decimate(tris: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
 def _write_obj(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
     lines = [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in verts]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
-    path.write_text("\n".join(lines) + "\n")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")  # atomic: another process may be deriving too
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, path)
 
 
 def _box_link(name: str, size, xyz, rgba="0.85 0.8 0.75 1", mass=0.01) -> ET.Element:

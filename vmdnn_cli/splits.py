@@ -60,6 +60,7 @@ PRETRAIN_TAKES = 4  # takes per (gesture, training subject) among the pretrain g
 MIN_GAP = 0.012  # free space between the two objects' footprints (m)
 MIN_SEPARATION = 0.08  # left and right object centres at least this far apart in y (m)
 _STREAM = {name: k for k, name in enumerate(SPLITS)}  # independent random streams per split
+PLACED = ("pretrain", "obj", "objxsub", "cued")  # splits whose placements are IK-checked (and cached)
 
 
 def check_split(split: str) -> str:
@@ -243,11 +244,15 @@ def _source_key() -> str:
     return hashlib.sha1(b"".join((here / n).read_bytes() for n in names)).hexdigest()[:12]
 
 
-def _cached(split: str, seed: int, n: int | None, build) -> list[TrialSpec]:
-    """Random placements cost ~1 s each (IK checks): keep them in the cache folder as JSON."""
+def _cache_file(split: str, seed: int, n: int | None) -> Path:
     from vmdnn_cli.robot import cache_dir
 
-    path = cache_dir() / "splits" / f"{split}_seed{seed}_n{n or 'all'}_{_source_key()}.json"
+    return cache_dir() / "splits" / f"{split}_seed{seed}_n{n or 'all'}_{_source_key()}.json"
+
+
+def _cached(split: str, seed: int, n: int | None, build) -> list[TrialSpec]:
+    """Random placements cost ~1 s each (IK checks): keep them in the cache folder as JSON."""
+    path = _cache_file(split, seed, n)
     if path.exists():
         try:
             return [TrialSpec.from_dict(d) for d in json.loads(path.read_text())]
@@ -288,3 +293,23 @@ def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpe
             specs = [s for s in specs if s.kind == "grasp"] + clips
         return specs
     return specs if n is None else specs[:n]
+
+
+def make_splits(wanted: dict[str, int | None], seed: int = 0, workers: int = 1) -> dict[str, list[TrialSpec]]:
+    """make_split(split, seed, n) for each {split: n}, in that order. Placed splits not yet in the
+    cache are drawn side by side in up to `workers` spawned processes (one split each): every split
+    draws from its own random stream, so the specs are the same as one after the other."""
+    for split, n in wanted.items():
+        check_split(split)
+        if n is not None and n < 1:
+            raise VMDNNError(f"--trials must be at least 1, got {n}")
+    todo = [s for s, n in wanted.items() if s in PLACED and not _cache_file(s, seed, n).exists()]
+    made: dict[str, list[TrialSpec]] = {}
+    if workers > 1 and len(todo) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=mp.get_context("spawn")) as pool:
+            futures = {s: pool.submit(make_split, s, seed, wanted[s]) for s in todo}
+            made = {s: f.result() for s, f in futures.items()}
+    return {s: made[s] if s in made else make_split(s, seed, n) for s, n in wanted.items()}

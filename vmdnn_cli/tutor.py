@@ -14,6 +14,7 @@ only through the scene's `step()`, like the network will.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -115,7 +116,7 @@ class Tutor:
             centres.append(pos + rot @ np.array(GRASP_POINT))
         centre, rot = np.array(centres), np.array(rots)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # processes deriving side by side
         np.savez(tmp, q=q, centre=centre, rot=rot)
         tmp.replace(path)
         return q, centre, rot
