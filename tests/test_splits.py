@@ -9,7 +9,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.gestures import NOVEL_SUBJECTS, TRAINING_SUBJECTS
 from vmdnn_cli.scene_config import ORIENTATIONS, SceneConfig
 from vmdnn_cli.spec import GESTURES, TrialSpec
-from vmdnn_cli.splits import PAIR_LOCATIONS, make_split, make_splits, overlap
+from vmdnn_cli.splits import PAIR_LOCATIONS, SPLIT_SIZES, make_split, make_splits, overlap
 
 
 def test_tr_is_balanced_and_deterministic():
@@ -119,6 +119,10 @@ def test_random_placements_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path, m
     assert make_split("objxsub", n=1) == first
     cached.write_text("{not json")
     assert make_split("objxsub", n=1) == first
+    cached.unlink()
+    monkeypatch.setitem(SPLIT_SIZES, "objxsub", 1)  # n = the split's size is the whole split: one entry
+    assert make_split("objxsub", n=1) == make_split("objxsub")
+    assert [f.name.split("_")[2] for f in (tmp_path / "splits").glob("objxsub_*.json")] == ["nall"]
 
 
 def test_placed_splits_drawn_side_by_side_are_those_drawn_one_after_the_other(tmp_path, monkeypatch):

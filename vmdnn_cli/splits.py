@@ -283,6 +283,7 @@ def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpe
     elif split == "cued":
         return _cached(split, seed, n, lambda: cued_specs(seed, n or CUED_GRASPS))
     elif split in ("obj", "objxsub"):
+        n = None if n == SPLIT_SIZES[split] else n  # the whole split, one cache entry (occlude asks for 60)
         pool = TRAINING_SUBJECTS if split == "obj" else NOVEL_SUBJECTS
         return _cached(split, seed, n, lambda: random_specs(seed, split, n or SPLIT_SIZES[split], pool))
     else:
