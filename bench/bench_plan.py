@@ -5,8 +5,8 @@
 Random OBJ placements (`splits._Sampler.pair`: IK reachability checks of both boxes, which is what
 `vmdnn eval` and `vmdnn collect` spend ~1 s a configuration on before the first rollout) and tutor
 plans of the first TR configurations, once with `kinematics.ArmKinematics` as shipped and once with
-the reference below: the same damped-least-squares loop written with `np.cross` and one PyBullet
-call per joint (the code before the twenty-third session). Both run in this process, one after the
+the reference below: the same damped-least-squares loop on the primitives it had before the
+twenty-third session, `np.cross` and one PyBullet call per joint. Both run in this process, one after the
 other, from the same seeds; the script checks that placements and plans are bit-identical and
 prints seconds per placement and per plan for both and their ratio.
 """
@@ -14,19 +14,19 @@ prints seconds per placement and per plan for both and their ratio.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np
 
+from vmdnn_cli import kinematics
 from vmdnn_cli.bullet import p
-from vmdnn_cli.kinematics import ArmKinematics
+from vmdnn_cli.kinematics import ArmKinematics, _cross
 from vmdnn_cli.splits import _Sampler, make_split
 from vmdnn_cli.tutor import Tutor
 
 
 class ReferenceKinematics(ArmKinematics):
-    """forward / solve as first written: per-joint calls, np.cross."""
+    """The shipped IK loop on the first primitives: one PyBullet call per joint (np.cross: `run`)."""
 
     def forward(self, q_deg):
         for j, v in zip(self.arm, np.radians(q_deg)):
@@ -34,36 +34,12 @@ class ReferenceKinematics(ArmKinematics):
         ls = p.getLinkState(self.robot, self.link, computeForwardKinematics=True, physicsClientId=self.client)
         return np.array(ls[4]), np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
 
-    def solve(self, pos, rot, q0_deg, iters=150, z_weight=0.3, x_weight=0.05, damping=0.02):
-        q = np.radians(np.asarray(q0_deg, dtype=np.float64)).copy()
-        zeros = [0.0] * len(self.movable)
-        for _ in range(iters):
-            cur_p, cur_R = self.forward(np.degrees(q))
-            err = [pos - cur_p]
-            if rot is not None:
-                err.append(z_weight * np.cross(cur_R[:, 2], rot[:, 2]))
-                err.append(x_weight * np.cross(cur_R[:, 0], rot[:, 0]))
-            e = np.concatenate(err)
-            if np.linalg.norm(e) < 2e-4:
-                break
-            all_q = [p.getJointState(self.robot, j, physicsClientId=self.client)[0] for j in self.movable]
-            lin, ang = p.calculateJacobian(self.robot, self.link, (0, 0, 0), all_q, zeros, zeros,
-                                           physicsClientId=self.client)  # fmt: skip
-            J = self.base_R @ np.array(lin)[:, self.cols]
-            if rot is not None:
-                A = self.base_R @ np.array(ang)[:, self.cols]
-                J = np.vstack([J, z_weight * A, x_weight * A])
-            dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(len(e)), e)
-            q = np.clip(q + np.clip(dq, -0.2, 0.2), self.lo, self.hi)
-        cur_p, cur_R = self.forward(np.degrees(q))
-        z_err = x_err = 0.0
-        if rot is not None:
-            z_err = math.degrees(math.acos(np.clip(cur_R[:, 2] @ rot[:, 2], -1, 1)))
-            x_err = math.degrees(math.acos(np.clip(cur_R[:, 0] @ rot[:, 0], -1, 1)))
-        return np.degrees(q), float(np.linalg.norm(pos - cur_p)), z_err, x_err
+    def movable_positions(self):
+        return [p.getJointState(self.robot, j, physicsClientId=self.client)[0] for j in self.movable]
 
 
 def run(reference: bool, n_pairs: int, n_plans: int) -> tuple[list, list, float, float]:
+    kinematics._cross = np.cross if reference else _cross  # solve() looks the cross product up per call
     sampler = _Sampler(0, "obj")
     if reference:
         sampler.tutor.ik.__class__ = ReferenceKinematics

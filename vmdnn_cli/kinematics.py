@@ -67,6 +67,10 @@ class ArmKinematics:
         ls = p.getLinkState(self.robot, self.link, computeForwardKinematics=True, physicsClientId=self.client)
         return np.array(ls[4]), np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
 
+    def movable_positions(self) -> list[float]:
+        """Every movable joint's angle (rad), as the Jacobian wants them (one PyBullet call)."""
+        return [s[0] for s in p.getJointStates(self.robot, self.movable, physicsClientId=self.client)]
+
     def solve(
         self,
         pos: np.ndarray,
@@ -94,8 +98,7 @@ class ArmKinematics:
             e = np.concatenate(err)
             if np.linalg.norm(e) < 2e-4:
                 break
-            all_q = [s[0] for s in p.getJointStates(self.robot, self.movable, physicsClientId=self.client)]
-            lin, ang = p.calculateJacobian(self.robot, self.link, (0, 0, 0), all_q, zeros, zeros,
+            lin, ang = p.calculateJacobian(self.robot, self.link, (0, 0, 0), self.movable_positions(), zeros, zeros,
                                            physicsClientId=self.client)  # fmt: skip
             J = self.base_R @ np.array(lin)[:, self.cols]
             if rot is not None:

@@ -247,6 +247,8 @@ def _source_key() -> str:
 def _cache_file(split: str, seed: int, n: int | None) -> Path:
     from vmdnn_cli.robot import cache_dir
 
+    if n == SPLIT_SIZES.get(split):
+        n = None  # the whole OBJ / OBJxSUB split, one entry (occlude asks for its 60)
     return cache_dir() / "splits" / f"{split}_seed{seed}_n{n or 'all'}_{_source_key()}.json"
 
 
@@ -269,11 +271,15 @@ def _cached(split: str, seed: int, n: int | None, build) -> list[TrialSpec]:
     return specs
 
 
-def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpec]:
-    """The specs of a split; `n` keeps the first n (for pretrain: n grasps and n clips)."""
+def _check_request(split: str, n: int | None) -> None:
     check_split(split)
     if n is not None and n < 1:
         raise VMDNNError(f"--trials must be at least 1, got {n}")
+
+
+def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpec]:
+    """The specs of a split; `n` keeps the first n (for pretrain: n grasps and n clips)."""
+    _check_request(split, n)
     if split == "tr":
         specs = tr_specs(seed)
     elif split == "sub":
@@ -283,7 +289,6 @@ def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpe
     elif split == "cued":
         return _cached(split, seed, n, lambda: cued_specs(seed, n or CUED_GRASPS))
     elif split in ("obj", "objxsub"):
-        n = None if n == SPLIT_SIZES[split] else n  # the whole split, one cache entry (occlude asks for 60)
         pool = TRAINING_SUBJECTS if split == "obj" else NOVEL_SUBJECTS
         return _cached(split, seed, n, lambda: random_specs(seed, split, n or SPLIT_SIZES[split], pool))
     else:
@@ -301,9 +306,7 @@ def make_splits(wanted: dict[str, int | None], seed: int = 0, workers: int = 1) 
     cache are drawn side by side in up to `workers` spawned processes (one split each): every split
     draws from its own random stream, so the specs are the same as one after the other."""
     for split, n in wanted.items():
-        check_split(split)
-        if n is not None and n < 1:
-            raise VMDNNError(f"--trials must be at least 1, got {n}")
+        _check_request(split, n)
     todo = [s for s, n in wanted.items() if s in PLACED and not _cache_file(s, seed, n).exists()]
     made: dict[str, list[TrialSpec]] = {}
     if workers > 1 and len(todo) > 1:
