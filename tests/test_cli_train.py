@@ -196,7 +196,7 @@ def test_rehearsal_and_jitter(tr):
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "donors": "none",
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -376,6 +376,38 @@ def test_freeze_vision_keeps_the_convolutions(tr):
         assert same == name.startswith(("vf.", "vs.")), name  # V_F, V_S kept; the rest (PFC's kernel too) learns
     r = vmdnn("train", "-c", "mstnn-slow", "--epochs", "3", "--batch-size", "2", "--out", "b")
     assert r.exit_code != 0 and "freeze_vision True, not False" in r.output and "Traceback" not in r.output
+
+
+def test_rehearse_draw(tr):
+    """--rehearse-draw K: an epoch draws every trial and K of the rehearsed ones, afresh each epoch."""
+    from vmdnn_cli.training import epoch_order
+
+    write_folder(tr / "data" / "pretrain", "grasp", n=3)
+    r = vmdnn("train", "-c", "cnn-fast", "--epochs", "3", "--batch-size", "2", "--rehearse-draw", "1")
+    assert r.exit_code == 0, r.output
+    assert "rehearsal: 3 grasp trials" in r.output and "(1 of them an epoch)" in r.output, r.output
+    out = tr / "runs" / "cnn-fast"
+    assert [json.loads(line)["drawn"] for line in (out / "log.jsonl").read_text().splitlines()] == [5, 5, 5]
+    assert train_run.recipe_of(out)["rehearse_draw"] == 1
+    assert json.loads((out / "fit.json").read_text())["rehearsal_trials"] == 3
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "all")  # default: all of them
+    assert r.exit_code == 0 and "of them an epoch" not in r.output, r.output
+    assert json.loads((tr / "all" / "log.jsonl").read_text().splitlines()[0])["drawn"] == 7
+    # the epoch's rows: all of 0..first-1, k distinct of the rest, another k the next epochs
+    subsets = set()
+    for epoch in range(1, 30):
+        order = epoch_order(10, None, 0, epoch, (6, 2)).tolist()
+        assert len(order) == 8 and sorted(order)[:6] == list(range(6)) and len(set(order)) == 8
+        subsets.add(tuple(sorted(order)[6:]))
+    assert len(subsets) > 5
+    reps = torch.tensor([1, 2, 1, 3, 1])  # with --tilted-repeat: a drawn rehearsed row keeps its count
+    assert sorted(epoch_order(5, reps, 0, 1, (3, 5)).tolist()) == [0, 1, 1, 2, 3, 3, 3, 4]
+    assert all(len(epoch_order(5, reps, 0, e, (3, 1))) in (5, 7) for e in range(1, 10))
+    assert torch.equal(epoch_order(10, None, 0, 1, (6, 4)), epoch_order(10, None, 0, 1))  # k >= all: as before
+    for args, message in ((("--rehearse", "none", "--rehearse-draw", "2"), "no trials are rehearsed"),
+                          (("--rehearse-draw", "-1"), "rehearse_draw must be >= 0")):  # fmt: skip
+        r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", *args)
+        assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
 
 
 def test_tilted_repeat(tr):

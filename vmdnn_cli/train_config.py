@@ -79,6 +79,10 @@ class TrainConfig:
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
+    rehearse_draw: int = 0
+    """How many of the rehearsed trials an epoch draws, a fresh random subset each epoch, so a
+    large rehearsal folder (the cued split's 400 grasps) costs an epoch what the pretrain split's
+    99 do (an experiment, see docs/training.md; 0: every rehearsed trial, every epoch)."""
     freeze_vision: bool = False
     """Keep V_F and V_S at their initial (pretrained) weights; PFC's kernel over V_S still learns
     (not in the paper, see docs/training.md)."""
@@ -139,6 +143,8 @@ class TrainConfig:
                 raise VMDNNError(f"train config: {name} must be in 0..0.5, got {getattr(self, name)}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
+        if self.rehearse_draw < 0:
+            raise VMDNNError(f"train config: rehearse_draw must be >= 0, got {self.rehearse_draw}")
 
     def lr_at(self, epoch: int) -> float:
         """Learning rate of epoch 1..epochs."""

@@ -206,6 +206,7 @@ def prepare_training(
     donors: str | Path | list | None = None,
     warp: float | None = None,
     tilted_repeat: int | None = None,
+    rehearse_draw: int | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -217,7 +218,8 @@ def prepare_training(
     `rehearse`: a pretrain folder whose single-object grasp trials join the training set (random
     placements all over the workspace, where TR has 5 pair locations; not in the paper, see
     docs/training.md); None: `<data>/../pretrain` if the recipe rehearses (TrainConfig.rehearse)
-    and it holds grasp trials; "none": TR alone.
+    and it holds grasp trials; "none": TR alone. `rehearse_draw`: how many of them an epoch draws
+    (TrainConfig.rehearse_draw; 0: all).
 
     `donors`: more gesture-clip folders (a list, or comma-separated; `vmdnn collect --split virtual`)
     whose clips join the screen donors of --swap / --gesture-loss; None or "none": the pretrain
@@ -234,7 +236,7 @@ def prepare_training(
                      ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch), ("scale", scale),
                      ("scale_chance", scale_chance),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp),
-                     ("tilted_repeat", tilted_repeat))
+                     ("tilted_repeat", tilted_repeat), ("rehearse_draw", rehearse_draw))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -270,7 +272,10 @@ def prepare_training(
                 f"--rehearse: {rehearsal.folder} has trials of {rehearsal.n_steps} steps, {trials.folder} of "
                 f"{trials.n_steps}"
             )
-        notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials")
+        drawn = "" if not 0 < cfg.rehearse_draw < len(rehearsal) else f" ({cfg.rehearse_draw} of them an epoch)"
+        notes.append(f"rehearsal: {rehearsal.describe()}, trained beside the trials{drawn}")
+    elif cfg.rehearse_draw > 0:
+        raise VMDNNError(f"--rehearse-draw {cfg.rehearse_draw}: no trials are rehearsed (give --rehearse FOLDER)")
     repeats = None
     if cfg.tilted_repeat > 1:
         repeats, note = tilted_repeats([trials] + ([rehearsal] if rehearsal is not None else []), cfg.tilted_repeat)
@@ -526,6 +531,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)
     options["warp"] = train_cfg.get("warp", 0.0)
     options["tilted_repeat"] = train_cfg.get("tilted_repeat", 1)
+    options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"
@@ -547,7 +553,8 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         images = torch.cat([images, job.rehearsal.images])
         targets = torch.cat([targets, job.rehearsal.targets])
     result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates,
-                   screens=job.screens, repeats=job.repeats)  # fmt: skip
+                   screens=job.screens, repeats=job.repeats,
+                   rehearsed=0 if job.rehearsal is None else len(job.rehearsal))  # fmt: skip
     fit = open_loop_fit(job.model, job.trials)
     info = {
         "condition": job.condition,

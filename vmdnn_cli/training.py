@@ -280,11 +280,23 @@ class WeightAverage:
             self.model.load_state_dict(self.averaged_state())
 
 
-def epoch_order(n: int, repeats: torch.Tensor | None, seed: int, epoch: int) -> torch.Tensor:
+def epoch_order(
+    n: int, repeats: torch.Tensor | None, seed: int, epoch: int, draw: tuple[int, int] | None = None
+) -> torch.Tensor:
     """The trial indices one epoch draws, shuffled: each of the n once, or `repeats[i]` times
-    (TrainConfig.tilted_repeat); with no repeats the same order as before the option existed."""
+    (TrainConfig.tilted_repeat); with no repeats the same order as before the option existed.
+
+    `draw` = (first, k): of the rows first..n-1 (the rehearsed trials) only k, drawn afresh each
+    epoch, take part (TrainConfig.rehearse_draw); None or k >= n - first: all of them."""
+    g = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
     rows = torch.arange(n) if repeats is None else torch.repeat_interleave(torch.arange(n), repeats)
-    return rows[torch.randperm(len(rows), generator=torch.Generator().manual_seed(seed * 1_000_003 + epoch))]
+    if draw is not None and draw[1] < n - draw[0]:
+        first, k = draw
+        taking = torch.zeros(n, dtype=torch.bool)
+        taking[:first] = True
+        taking[first + torch.randperm(n - first, generator=g)[:k]] = True
+        rows = rows[taking[rows]]
+    return rows[torch.randperm(len(rows), generator=g)]
 
 
 def _fit(
@@ -304,6 +316,7 @@ def _fit(
     resume: bool,
     on_epoch: Callable[[dict], None] | None,
     repeats: torch.Tensor | None = None,
+    draw: tuple[int, int] | None = None,
 ) -> TrainResult:
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path, log_path = out_dir / ckpt_name, out_dir / log_name
@@ -383,7 +396,7 @@ def _fit(
         t0 = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr_at(epoch)
-        order = epoch_order(n_trials, repeats, cfg.seed, epoch)
+        order = epoch_order(n_trials, repeats, cfg.seed, epoch, draw)
         total, parts = 0.0, []
         for i in range(0, len(order), cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
@@ -401,7 +414,8 @@ def _fit(
             averaged.update()
             total += loss.item() * len(idx)
             parts.append(part)
-        record = {"epoch": epoch, "loss": total / len(order), **epoch_metrics(parts), "lr": cfg.lr_at(epoch)}
+        record = {"epoch": epoch, "loss": total / len(order), **epoch_metrics(parts), "lr": cfg.lr_at(epoch),
+                  "drawn": len(order)}  # fmt: skip
         record["seconds"] = time.perf_counter() - t0
         with log_path.open("a") as f:
             f.write(json.dumps(record) + "\n")
@@ -429,6 +443,7 @@ def train(
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None,
     screens: ScreenDonors | None = None,
     repeats: torch.Tensor | None = None,
+    rehearsed: int = 0,
 ) -> TrainResult:
     """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10).
 
@@ -438,8 +453,12 @@ def train(
     `screens`: other performances of each row's gesture, pasted with chance cfg.swap, and the
     screen's picture stretched by up to cfg.stretch and scaled by up to cfg.scale (augment.py).
     `repeats` (N,) int >= 1: how many times an epoch draws each row (None: once each).
+    `rehearsed`: how many of the last rows are rehearsed trials, of which an epoch draws
+    cfg.rehearse_draw when that is above 0.
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
+    if not 0 <= rehearsed <= images.shape[0]:
+        raise VMDNNError(f"train: rehearsed must be in 0..{images.shape[0]}, got {rehearsed}")
     if repeats is not None and (repeats.shape != (images.shape[0],) or int(repeats.min()) < 1):
         raise VMDNNError(f"train: repeats must be ({images.shape[0]},) counts >= 1, got {_describe(repeats)}")
     targets = _prepare_targets(targets, images)
@@ -526,6 +545,7 @@ def train(
         resume=resume,
         on_epoch=on_epoch,
         repeats=repeats,
+        draw=(images.shape[0] - rehearsed, cfg.rehearse_draw) if cfg.rehearse_draw > 0 and rehearsed else None,
     )
 
 

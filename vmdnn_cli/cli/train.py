@@ -183,6 +183,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        rehearse_draw: Annotated[
+            int | None,
+            typer.Option(
+                help="How many of the rehearsed trials (--rehearse) an epoch draws, a fresh random subset "
+                "each epoch (default: the recipe's, 0 = all of them).",
+                show_default=False,
+            ),
+        ] = None,
         gesture_loss: Annotated[
             float | None,
             typer.Option(
@@ -257,6 +265,7 @@ def register(app: typer.Typer) -> None:
                 scale=scale,
                 scale_chance=scale_chance,
                 tilted_repeat=tilted_repeat,
+                rehearse_draw=rehearse_draw,
                 ema=ema,
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
