@@ -129,7 +129,7 @@ class ScreenDonors:
                 out = images.clone()
             clip = self.clips[pool[int(choice[b]) % len(pool)]]
             n = min(clip.shape[0], images.shape[1])
-            out[b, :n, self.mask] = clip[:n, self.mask]
+            out[b, :n] = torch.where(self.mask, clip[:n], out[b, :n])  # the screen's pixels, in one pass
         return images if out is None else out
 
     def stretch(self, images: torch.Tensor, rows: torch.Tensor, amount: float, g: torch.Generator) -> torch.Tensor:
@@ -174,9 +174,7 @@ class ScreenDonors:
         warped = torch.nn.functional.grid_sample(frames, grid, mode="bilinear", padding_mode="border",
                                                  align_corners=False)  # fmt: skip
         out = images.clone()
-        part = out[sel, :n]
-        part[:, :, self.mask] = warped.round_().clamp_(0, 255).to(torch.uint8)[:, :, self.mask]
-        out[sel, :n] = part
+        out[sel, :n] = torch.where(self.mask, warped.round_().clamp_(0, 255).to(torch.uint8), out[sel, :n])
         return out
 
 
