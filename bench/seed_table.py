@@ -2,7 +2,7 @@
 
     python bench/seed_table.py runs/h2-mstnn-slow runs/h2s1-mstnn-slow runs/h2-cnn-slow ... [--out FILE.md]
 
-One run's eval carries about ±7–10 points a cell (docs/evaluation.md, tenth session), so the
+One run's eval carries about ±7–10 points a cell (docs/experiments.md, tenth session), so the
 paper's comparisons between conditions are read from seeds. Reads each run's `eval.json`
 (`vmdnn eval`), groups the runs by the condition recorded there, and prints per condition the
 runs' count, the success % per split (mean ± sample sd when there are two or more runs) and the

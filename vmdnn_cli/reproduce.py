@@ -5,7 +5,7 @@
 
 The default chain is the recipe docs/results.md measures. Two stages that are not in the paper and
 did not help the current scene and hand are off by default and can be put back: perturbed TR
-executions (`perturbed=N`, `vmdnn reproduce --perturbed N`; the eighteenth session, docs/evaluation.md)
+executions (`perturbed=N`, `vmdnn reproduce --perturbed N`; the eighteenth session, docs/experiments.md)
 and DAgger rounds between train and eval (`dagger=DaggerConfig(rounds=K)`, `--dagger-rounds K`;
 three seeds of mstnn-slow, the twenty-first session: no split gained, 45 minutes a condition).
 

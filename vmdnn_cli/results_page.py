@@ -194,7 +194,7 @@ def write_results_page(plan, state: dict, page_only: bool = False) -> list[Path]
         why = (
             f"Not recorded: no stage of `{runs / 'reproduce.json'}` ran through `vmdnn reproduce` (the "
             "outputs above come from the stage commands run one by one; their times are in the run "
-            "folders' logs and in docs/training.md, docs/evaluation.md)."
+            "folders' logs and in docs/training.md, docs/experiments.md)."
         )
         lines += [why, ""]
     page.write_text("\n".join(lines))
