@@ -5,9 +5,12 @@
 Both compute forward + backward of eq. 1-5 over the same mini-batches (the default training config's
 batch size) with the same parameters. The optimized model (`vmdnn_cli.model.VMDNN.forward`) runs
 the convolutions over all B*T frames at once and only the recurrent PFC / M_S / M_F part per step;
-the reference below calls every convolution and matmul once per time step in a Python loop. The
-benchmark prints trial-steps per second for both, their ratio, and checks that the losses and the
-gradients agree. Data are random (images, teaching softmax): speed does not depend on content.
+the reference below calls every convolution and matmul once per time step in a Python loop. A third,
+"autograd loop", is the optimized model as it was before V_S's convolution became one matrix product
+and the recurrent loop got its hand-written backward (`model.RecurrentScan`): conv2d for V_S and
+PFC's kernel, and autograd through the same rearranged loop. The benchmark prints trial-steps per
+second for each, the optimized model's speed-up over the other two, and checks that the losses and
+the gradients agree. Data are random (images, teaching softmax): speed does not depend on content.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from vmdnn_cli.encoding import encode
-from vmdnn_cli.model import VMDNN
+from vmdnn_cli.model import VMDNN, act, leaky_scan
 from vmdnn_cli.model_config import get_condition
 from vmdnn_cli.train_config import TrainConfig
 from vmdnn_cli.training import kl_loss, set_threads, to_float_images
@@ -61,6 +64,37 @@ def reference_forward(m: VMDNN, images: torch.Tensor) -> torch.Tensor:
     return torch.stack(out, dim=1)
 
 
+def autograd_forward(m: VMDNN, images: torch.Tensor) -> torch.Tensor:
+    """The optimized forward before `RecurrentScan`: conv2d over all frames, autograd through the loop."""
+    c = m.cfg
+    B, T = images.shape[:2]
+    x = images.reshape(B * T, 1, c.image_height, c.image_width)
+    v_f = act(leaky_scan(m.vf(x).reshape(B, T, c.vf_maps, *c.vf_shape), c.tau_vf))
+    v_s = act(leaky_scan(m.vs(v_f.reshape(B * T, c.vf_maps, *c.vf_shape)).reshape(B, T, -1), c.tau_vs))
+    pfc_x = m.pfc_from_vs(v_s.reshape(B * T, c.vs_maps, *c.vs_shape)).reshape(B, T, c.pfc_units)
+    P, S, M = c.pfc_units, c.ms_units, c.ms_units + c.mf_units
+    k, zero = 2.0 / 3.0 * 1.7159, pfc_x.new_zeros
+    w_rec = k * torch.cat([
+        torch.cat([m.pfc_rec.weight, zero(P, c.mf_units)], dim=1),
+        torch.cat([zero(S, P), m.ms_rec.weight], dim=1),
+        torch.cat([zero(c.mf_units, P), m.mf_rec.weight], dim=1),
+    ]).t()  # fmt: skip
+    w_pfc_m = k * torch.cat([m.ms_from_pfc.weight, zero(c.mf_units, P)]).t()
+    b_m = torch.cat([m.ms_from_pfc.bias, m.mf_rec.bias])
+    xs = (2.0 / 3.0) * torch.cat([pfc_x, b_m.expand(B, T, M)], dim=-1).transpose(0, 1)
+    rate_m = torch.cat([pfc_x.new_full((S,), 1.0 / c.tau_ms), pfc_x.new_full((c.mf_units,), 1.0 / c.tau_mf)])
+    z, pfc_u, m_u, zs = zero(B, P + M), zero(B, P), zero(B, M), []
+    for x_t in xs.unbind(0):
+        r = torch.addmm(x_t, z, w_rec)
+        pfc_u = torch.lerp(pfc_u, r[:, :P], 1.0 / c.tau_pfc)
+        z_pfc = torch.tanh(pfc_u)
+        m_u = torch.lerp(m_u, torch.addmm(r[:, P:], z_pfc, w_pfc_m), rate_m)
+        z = torch.cat([z_pfc, torch.tanh(m_u)], dim=1)
+        zs.append(z)
+    m_f = 1.7159 * torch.stack(zs, dim=1)[..., P + S :]
+    return m.output(leaky_scan(m.mo(m_f), c.tau_mo))
+
+
 def epoch(model, forward, images, targets, batch_size) -> tuple[float, float]:
     """Forward + backward over all trials in mini-batches -> (seconds, summed loss)."""
     total, t0 = 0.0, time.perf_counter()
@@ -98,18 +132,23 @@ def main() -> None:
     # same numbers: loss and gradients of one batch
     x, y = to_float_images(images[: args.batch_size], "cpu"), targets[: args.batch_size]
     grads = []
-    for fwd in (model, lambda im: reference_forward(model, im)):
+    for fwd in (model, lambda im: reference_forward(model, im), lambda im: autograd_forward(model, im)):
         model.zero_grad(set_to_none=True)
         loss = kl_loss(fwd(x), y)
         loss.backward()
         grads.append((loss.item(), torch.cat([p.grad.flatten() for p in model.parameters()])))
-    (l_opt, g_opt), (l_ref, g_ref) = grads
-    grad_err = ((g_opt - g_ref).abs().max() / g_ref.abs().max()).item()
+    (l_opt, g_opt), (l_ref, g_ref), (l_old, g_old) = grads
+    grad_err = max(((g_opt - g).abs().max() / g.abs().max()).item() for g in (g_ref, g_old))
     print(
-        f"check: loss optimized {l_opt:.6f} reference {l_ref:.6f}; max gradient difference {grad_err:.1e} (relative)"
+        f"check: loss optimized {l_opt:.6f} reference {l_ref:.6f} autograd loop {l_old:.6f}; "
+        f"max gradient difference {grad_err:.1e} (relative)"
     )
 
-    runs = {"optimized": model, "per-step reference": lambda im: reference_forward(model, im)}
+    runs = {
+        "optimized": model,
+        "per-step reference": lambda im: reference_forward(model, im),
+        "autograd loop": lambda im: autograd_forward(model, im),
+    }
     results = {}
     for name, fwd in runs.items():
         best = min(epoch(model, fwd, images, targets, args.batch_size) for _ in range(args.repeats))
@@ -118,8 +157,8 @@ def main() -> None:
         print(
             f"{name:>20}: {best[0]:7.2f} s/epoch  {rate:9.0f} trial-steps/s  loss {best[1] / args.trials:.4f}"
         )
-    (t_opt, loss_opt), (t_ref, loss_ref) = results.values()
-    print(f"{'speed-up':>20}: {t_ref / t_opt:.2f}x")
+    (t_opt, loss_opt), (t_ref, loss_ref), (t_old, _) = results.values()
+    print(f"{'speed-up':>20}: {t_ref / t_opt:.2f}x over the per-step reference, {t_old / t_opt:.2f}x over the autograd loop")
     if abs(loss_opt - loss_ref) > 1e-4 * abs(loss_ref) or grad_err > 1e-3:
         raise SystemExit("the optimized and reference implementations disagree")
 

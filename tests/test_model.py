@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from vmdnn_cli.errors import VMDNNError
-from vmdnn_cli.model import VMDNN, GestureClassifier, leaky, leaky_scan, load_vision
+from vmdnn_cli.model import VMDNN, GestureClassifier, RecurrentScan, leaky, leaky_scan, load_vision
 from vmdnn_cli.model_config import CONDITIONS, ModelConfig, config_from_dict, get_condition
 
 
@@ -114,6 +114,48 @@ def test_sequence_and_step_mode_agree(condition):
     torch.testing.assert_close(lp_step, lp_seq, atol=1e-5, rtol=0)
     for k in acts_seq:
         torch.testing.assert_close(acts_step[k], acts_seq[k], atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("condition", ["cnn-fast", "mstnn-slow"])
+def test_sequence_mode_gradients_are_the_step_equations(condition):
+    """`forward` writes V_S's convolution as a matrix and the recurrent loop's backward by hand
+    (`RecurrentScan`); its gradients of every parameter are those autograd takes through `step`
+    (conv2d and eq. 3 as written), in double precision."""
+    torch.manual_seed(1)
+    model = VMDNN(get_condition(condition)).double()
+    x, target = images(3, 30).double(), torch.softmax(torch.randn(3, 30, 11, 10, dtype=torch.float64), -1)
+
+    def grads(loss):
+        model.zero_grad()
+        loss.backward()
+        return {n: p.grad.clone() for n, p in model.named_parameters()}
+
+    seq = grads((model(x) * target).sum())
+    state, total = model.init_state(3), 0.0
+    for t in range(30):
+        log_probs, state, _ = model.step(x[:, t], state)
+        total = total + (log_probs * target[:, t]).sum()
+    steps = grads(total)
+    assert set(seq) == set(steps) and len(seq) == 14
+    for name in seq:
+        torch.testing.assert_close(seq[name], steps[name], atol=1e-9, rtol=1e-7, msg=name)
+
+
+def test_recurrent_scan_backward_is_the_derivative():
+    """The hand-written BPTT of `RecurrentScan` against finite differences, every input that has a
+    gradient (the inputs, both weight matrices, the PFC noise), with uneven time constants."""
+    g = torch.Generator().manual_seed(2)
+
+    def rand(*shape):
+        return (0.5 * torch.randn(*shape, generator=g, dtype=torch.float64)).requires_grad_()
+
+    P, M = 3, 4
+    x, w_rec, w_pfc_m, kicks = rand(6, 2, P + M), rand(P + M, P + M), rand(P, M), rand(6, 2, P)
+    rate_m = torch.tensor([1 / 70, 1 / 70, 0.5, 0.5], dtype=torch.float64)
+    assert torch.autograd.gradcheck(
+        lambda x, w, v, k: RecurrentScan.apply(x, w, v, rate_m, 1 / 5, k), (x, w_rec, w_pfc_m, kicks)
+    )
+    assert torch.autograd.gradcheck(lambda x, w: RecurrentScan.apply(x, w, w_pfc_m, rate_m, 0.3, None), (x, w_rec))
 
 
 def test_pfc_noise_kicks_the_pfc_state_after_each_update():

@@ -11,7 +11,8 @@ Every layer is a leaky integrator u <- (1 - 1/tau) u + (1/tau) (input + b) with 
 y = 1.7159 tanh(2u/3), and M_O is a softmax per group of 10; states start at zero. The two modes
 compute the same numbers. `forward` is the fast one for training on the CPU: V_F, V_S and PFC's
 kernel over V_S are feed-forward in time, so their convolutions run on all B*T frames in one call
-and their leaky integration is one (T, T) matrix product; only PFC / M_S / M_F loop over t.
+(V_S's and PFC's as matrix products) and their leaky integration is one (T, T) matrix product; only
+PFC / M_S / M_F loop over t, in `RecurrentScan`, whose backward pass is written out.
 `GestureClassifier` is the pretraining network (a) of §III-F; it shares the model's V_F / V_S /
 PFC kernels and keeps its softmax head apart.
 """
@@ -53,6 +54,82 @@ def leaky_scan(x: torch.Tensor, tau: float) -> torch.Tensor:
     return (decay @ x.reshape(B, T, -1)).reshape(x.shape)  # (T, T) @ (B, T, N)
 
 
+def conv_matrix_index(c_in: int, h: int, w: int, c_out: int, k: int, stride: int) -> torch.Tensor:
+    """Where each entry of a k x k convolution's kernel lands in the same convolution written as one
+    matrix (c_out * h_out * w_out, c_in * h * w) over the flattened map: a flat index into the kernel
+    (c_out, c_in, k, k), and c_out * c_in * k * k (a zero appended to it) where no kernel tap is."""
+    h_out, w_out = (h - k) // stride + 1, (w - k) // stride + 1
+    o, i, j, ci, ky, kx = torch.meshgrid(
+        *(torch.arange(n) for n in (c_out, h_out, w_out, c_in, k, k)), indexing="ij"
+    )
+    rows = (o * h_out + i) * w_out + j
+    cols = (ci * h + stride * i + ky) * w + stride * j + kx
+    index = torch.full((c_out * h_out * w_out, c_in * h * w), c_out * c_in * k * k, dtype=torch.long)
+    index[rows.flatten(), cols.flatten()] = (((o * c_in + ci) * k + ky) * k + kx).flatten()
+    return index
+
+
+class RecurrentScan(torch.autograd.Function):
+    """The loop of `VMDNN.recurrent` with its backward pass (BPTT) written out by hand.
+
+    Forward: for t = 1..T, with z(0) = 0 and the states p (PFC, P units) and m (M_S and M_F) at zero,
+        r = x_t + z(t-1) W;   p <- lerp(p, r[:P], a) + kick_t;   m <- lerp(m, r[P:] + tanh(p) V, rate)
+        z(t) = [tanh(p), tanh(m)]
+    and it returns z (T, B, P + M). Backward runs the steps in reverse with the chain rule (the
+    states' gradients pass back through the leak, times 1 - a and 1 - rate a step) and forms each
+    weight's gradient with one matrix product over all steps. Autograd through the same loop
+    records ~10 small ops a step and, with conv2d for V_S, made a training batch take about twice as
+    long on the CPU (`python bench/bench_train.py`, "autograd loop"). test_model.py checks the
+    gradients against autograd through `step` and against finite differences.
+    """
+
+    @staticmethod
+    def forward(ctx, x, w_rec, w_pfc_m, rate_m, a: float, kicks):
+        T, B, N = x.shape
+        P = w_pfc_m.shape[0]
+        z, p, m = x.new_zeros(B, N), x.new_zeros(B, P), x.new_zeros(B, N - P)
+        zs = x.new_empty(T, B, N)
+        for t in range(T):
+            r = torch.addmm(x[t], z, w_rec)  # inputs into [PFC, M_S, M_F] at t
+            p = torch.lerp(p, r[:, :P], a)
+            if kicks is not None:
+                p = p + kicks[t]
+            z = zs[t]
+            z_p = torch.tanh(p, out=z[:, :P])
+            m = torch.lerp(m, torch.addmm(r[:, P:], z_p, w_pfc_m), rate_m)
+            torch.tanh(m, out=z[:, P:])
+        ctx.save_for_backward(zs, w_rec, w_pfc_m, rate_m)
+        ctx.a, ctx.with_kicks = a, kicks is not None
+        return zs
+
+    @staticmethod
+    def backward(ctx, g_z):
+        zs, w_rec, w_pfc_m, rate_m = ctx.saved_tensors
+        T, B, N = zs.shape
+        P = w_pfc_m.shape[0]
+        rate = torch.cat([rate_m.new_full((P,), ctx.a), rate_m])  # 1 / tau of [p, m]
+        slope = 1 - zs * zs  # tanh' at every step, (T, B, N)
+        # h(t): the gradient of the states [p, m](t); r's is rate * h, folded into the matrices
+        w_back = rate[:, None] * w_rec.t()  # r(t + 1) -> z(t), (N, N)
+        v_back = rate_m[:, None] * w_pfc_m.t()  # m's input -> tanh(p), (M, P)
+        keep = 1 - rate  # what a state passes on through the leak in a step
+        h = zs.new_empty(T + 1, B, N)
+        h[T] = 0
+        for t in range(T - 1, -1, -1):
+            g = torch.addmm(g_z[t], h[t + 1], w_back)  # of z(t): its output and r(t + 1)
+            later = h[t + 1] * keep  # what the states at t + 1 pass back to those at t
+            h_m = torch.addcmul(later[:, P:], g[:, P:], slope[t, :, P:], out=h[t, :, P:])
+            g[:, :P].addmm_(h_m, v_back)  # tanh(p)(t) also drives m(t)
+            torch.addcmul(later[:, :P], g[:, :P], slope[t, :, :P], out=h[t, :, :P])
+        g_r = h[:T] * rate  # of r at every step (= of x)
+        z_prev = torch.cat([zs.new_zeros(1, B, N), zs[:-1]]).reshape(T * B, N)
+        g_flat = g_r.reshape(T * B, N)
+        g_w_rec = z_prev.t() @ g_flat
+        g_w_pfc_m = zs[..., :P].reshape(T * B, P).t() @ g_flat[:, P:]
+        g_kicks = h[:T, :, :P] if ctx.with_kicks and ctx.needs_input_grad[5] else None
+        return g_r, g_w_rec, g_w_pfc_m, None, None, g_kicks
+
+
 class State(NamedTuple):
     """Internal states u of every layer at t - 1 (activations are act(u), M_O is softmax(u))."""
 
@@ -72,6 +149,9 @@ class VMDNN(nn.Module):
         # MSTNN (eq. 1): kernels k and biases b of V_F and V_S
         self.vf = nn.Conv2d(1, c.vf_maps, c.vf_kernel, stride=c.vf_stride)  # V_I -> V_F
         self.vs = nn.Conv2d(c.vf_maps, c.vs_maps, c.vs_kernel, stride=c.vs_stride)  # V_F -> V_S
+        # V_S's kernel as one matrix over the flattened V_F map (`vision`); derived, not saved
+        vs_index = conv_matrix_index(c.vf_maps, *c.vf_shape, c.vs_maps, c.vs_kernel, c.vs_stride)
+        self.register_buffer("vs_index", vs_index, persistent=False)
         # PFC (eq. 3): kernel over V_S(t) with b_pfc; weights from [PFC, M_S](t-1)
         self.pfc_from_vs = nn.Conv2d(c.vs_maps, c.pfc_units, tuple(c.pfc_kernel))
         self.pfc_rec = nn.Linear(c.pfc_units + c.ms_units, c.pfc_units, bias=False)
@@ -95,10 +175,15 @@ class VMDNN(nn.Module):
         x = images.reshape(B * T, 1, c.image_height, c.image_width)  # (B*T, 1, 48, 64)
         vf_u = leaky_scan(self.vf(x).reshape(B, T, c.vf_maps, *c.vf_shape), c.tau_vf)  # eq. 1
         v_f = act(vf_u)  # (B, T, 4, 11, 15), eq. 2
-        vs_x = self.vs(v_f.reshape(B * T, c.vf_maps, *c.vf_shape))  # (B*T, 8, 3, 5)
+        # V_S's convolution as one (120, 660) matrix product over all frames: the same sums as
+        # self.vs (step mode), with a third of conv2d's time forward and backward on the CPU
+        kernel = torch.cat([self.vs.weight.flatten(), self.vs.weight.new_zeros(1)])[self.vs_index]
+        n_pos = c.vs_shape[0] * c.vs_shape[1]
+        vs_x = F.linear(v_f.reshape(B * T, -1), kernel, self.vs.bias.repeat_interleave(n_pos))  # (B*T, 120)
         v_s = act(leaky_scan(vs_x.reshape(B, T, c.vs_maps, *c.vs_shape), c.tau_vs))  # eq. 1-2
-        pfc_x = self.pfc_from_vs(v_s.reshape(B * T, c.vs_maps, *c.vs_shape))  # (B*T, 20, 1, 1)
-        return v_f, v_s, pfc_x.reshape(B, T, c.pfc_units)
+        # PFC's kernel covers the whole V_S map (ModelConfig checks it): a linear map of its 120 values
+        pfc_x = F.linear(v_s.reshape(B, T, -1), self.pfc_from_vs.weight.flatten(1), self.pfc_from_vs.bias)
+        return v_f, v_s, pfc_x  # ..., (B, T, 20)
 
     # ---- the recurrent part (eq. 3-4): one step as written, and the fused loop of `forward` -------
 
@@ -149,19 +234,9 @@ class VMDNN(nn.Module):
         rate_m = torch.cat(
             [pfc_x.new_full((S,), 1.0 / c.tau_ms), pfc_x.new_full((c.mf_units,), 1.0 / c.tau_mf)]
         )
-        z, pfc_u, m_u = zero(B, P + M), zero(B, P), zero(B, M)  # states start at zero
-        kicks = (2.0 / 3.0 * pfc_noise).unbind(1) if pfc_noise is not None else [None] * T  # u' = 2u/3
-        zs = []
-        for x_t, kick in zip(x.unbind(0), kicks):  # x_t (B, 100)
-            r = torch.addmm(x_t, z, w_rec)  # inputs into [PFC, M_S, M_F] at t, scaled by 2/3
-            pfc_u = torch.lerp(pfc_u, r[:, :P], 1.0 / c.tau_pfc)
-            if kick is not None:
-                pfc_u = pfc_u + kick
-            z_pfc = torch.tanh(pfc_u)  # PFC(t) / 1.7159
-            m_u = torch.lerp(m_u, torch.addmm(r[:, P:], z_pfc, w_pfc_m), rate_m)
-            z = torch.cat([z_pfc, torch.tanh(m_u)], dim=1)  # [PFC, M_S, M_F](t) / 1.7159
-            zs.append(z)
-        y = 1.7159 * torch.stack(zs, dim=1)  # (B, T, 100)
+        kicks = 2.0 / 3.0 * pfc_noise.transpose(0, 1) if pfc_noise is not None else None  # u' = 2u/3
+        z = RecurrentScan.apply(x, w_rec, w_pfc_m, rate_m, 1.0 / c.tau_pfc, kicks)  # (T, B, 100)
+        y = 1.7159 * z.transpose(0, 1)  # [PFC, M_S, M_F](t), (B, T, 100)
         return y[..., :P], y[..., P : P + S], y[..., P + S :]
 
     def output(self, mo_u: torch.Tensor) -> torch.Tensor:
