@@ -73,16 +73,8 @@ def autograd_forward(m: VMDNN, images: torch.Tensor) -> torch.Tensor:
     v_s = act(leaky_scan(m.vs(v_f.reshape(B * T, c.vf_maps, *c.vf_shape)).reshape(B, T, -1), c.tau_vs))
     pfc_x = m.pfc_from_vs(v_s.reshape(B * T, c.vs_maps, *c.vs_shape)).reshape(B, T, c.pfc_units)
     P, S, M = c.pfc_units, c.ms_units, c.ms_units + c.mf_units
-    k, zero = 2.0 / 3.0 * 1.7159, pfc_x.new_zeros
-    w_rec = k * torch.cat([
-        torch.cat([m.pfc_rec.weight, zero(P, c.mf_units)], dim=1),
-        torch.cat([zero(S, P), m.ms_rec.weight], dim=1),
-        torch.cat([zero(c.mf_units, P), m.mf_rec.weight], dim=1),
-    ]).t()  # fmt: skip
-    w_pfc_m = k * torch.cat([m.ms_from_pfc.weight, zero(c.mf_units, P)]).t()
-    b_m = torch.cat([m.ms_from_pfc.bias, m.mf_rec.bias])
-    xs = (2.0 / 3.0) * torch.cat([pfc_x, b_m.expand(B, T, M)], dim=-1).transpose(0, 1)
-    rate_m = torch.cat([pfc_x.new_full((S,), 1.0 / c.tau_ms), pfc_x.new_full((c.mf_units,), 1.0 / c.tau_mf)])
+    xs, w_rec, w_pfc_m, rate_m = m.scan_inputs(pfc_x)  # the same operands as RecurrentScan's
+    zero = pfc_x.new_zeros
     z, pfc_u, m_u, zs = zero(B, P + M), zero(B, P), zero(B, M), []
     for x_t in xs.unbind(0):
         r = torch.addmm(x_t, z, w_rec)

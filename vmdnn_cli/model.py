@@ -200,21 +200,10 @@ class VMDNN(nn.Module):
         mf_u = leaky(mf_u, self.mf_rec(m_prev), c.tau_mf)  # (B, 50)
         return pfc_u, ms_u, mf_u, pfc_y, act(ms_u), act(mf_u)
 
-    def recurrent(
-        self, pfc_x: torch.Tensor, pfc_noise: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """PFC, M_S, M_F for t = 1..T from PFC's input (B, T, 20) -> their activations over t.
-
-        `pfc_noise` (B, T, 20), training only and not in the paper: added to PFC's internal state u
-        after each step's update (TrainConfig.pfc_noise); None: the equations as written.
-
-        The equations of `cell`, rearranged so that a step costs two matmuls and two tanh calls:
-        - each state is kept as u' = 2u/3, so y = 1.7159 tanh(u'); eq. 3 is linear in u, so u' obeys
-          it with inputs and biases scaled by 2/3 and the weights applied to tanh(u') by 2/3 * 1.7159;
-        - the inputs from t - 1 into all three layers are one block matrix over [PFC, M_S, M_F](t-1),
-          with PFC's input from V_S and the M_S / M_F biases as its additive term (addmm);
-        - M_S and M_F share one leaky update with a per-unit 1/tau.
-        """
+    def scan_inputs(self, pfc_x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """`recurrent`'s loop operands from PFC's input (B, T, 20): x (T, B, 100), the block matrix
+        w_rec (100, 100) and w_pfc_m (20, 80) (inputs and weights scaled for u' = 2u/3), and M_S's and
+        M_F's per-unit 1/tau (80,)."""
         c = self.cfg
         B, T, P = pfc_x.shape
         S, M = c.ms_units, c.ms_units + c.mf_units
@@ -234,6 +223,26 @@ class VMDNN(nn.Module):
         rate_m = torch.cat(
             [pfc_x.new_full((S,), 1.0 / c.tau_ms), pfc_x.new_full((c.mf_units,), 1.0 / c.tau_mf)]
         )
+        return x, w_rec, w_pfc_m, rate_m
+
+    def recurrent(
+        self, pfc_x: torch.Tensor, pfc_noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """PFC, M_S, M_F for t = 1..T from PFC's input (B, T, 20) -> their activations over t.
+
+        `pfc_noise` (B, T, 20), training only and not in the paper: added to PFC's internal state u
+        after each step's update (TrainConfig.pfc_noise); None: the equations as written.
+
+        The equations of `cell`, rearranged so that a step costs two matmuls and two tanh calls:
+        - each state is kept as u' = 2u/3, so y = 1.7159 tanh(u'); eq. 3 is linear in u, so u' obeys
+          it with inputs and biases scaled by 2/3 and the weights applied to tanh(u') by 2/3 * 1.7159;
+        - the inputs from t - 1 into all three layers are one block matrix over [PFC, M_S, M_F](t-1),
+          with PFC's input from V_S and the M_S / M_F biases as its additive term (addmm);
+        - M_S and M_F share one leaky update with a per-unit 1/tau.
+        """
+        c = self.cfg
+        P, S = c.pfc_units, c.ms_units
+        x, w_rec, w_pfc_m, rate_m = self.scan_inputs(pfc_x)
         kicks = 2.0 / 3.0 * pfc_noise.transpose(0, 1) if pfc_noise is not None else None  # u' = 2u/3
         z = RecurrentScan.apply(x, w_rec, w_pfc_m, rate_m, 1.0 / c.tau_pfc, kicks)  # (T, B, 100)
         y = 1.7159 * z.transpose(0, 1)  # [PFC, M_S, M_F](t), (B, T, 100)
