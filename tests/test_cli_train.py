@@ -53,6 +53,7 @@ def test_train_writes_its_files_and_resumes(tr):
     assert r.exit_code == 0, r.output
     assert "resuming" in r.output and "resumed from epoch 2" in r.output
     assert log_epochs(out) == [1, 2, 3] and load_checkpoint(out / "model.pt")["epoch"] == 3
+    assert json.loads((out / "fit.json").read_text())["init"] == "scratch"  # kept across the resume
 
 
 def test_ctrl_c_keeps_the_checkpoint_and_the_same_command_resumes(tr, monkeypatch):

@@ -161,7 +161,7 @@ class TrainJob:
     trials: TrialSet
     cfg: TrainConfig
     out: Path
-    init: str  # what the weights start from: a path, "scratch", or "resumed (epoch k)"
+    init: str  # what the weights started from: a path or "scratch" (kept across resumes in config.json)
     start_epoch: int  # epochs already done in out/model.pt
     notes: list[str] = field(default_factory=list)  # lines worth printing before training
     alternates: tuple[torch.Tensor, torch.Tensor] | None = None  # perturbed images, base index
@@ -349,7 +349,7 @@ def prepare_training(
         notes += init_hand_notes(init_path)
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
-        init_desc = f"resumed (epoch {start})"
+        init_desc = recorded_init(out) or f"resumed (epoch {start})"  # runs from before config.json kept it
     else:
         notes.append(init_note)
         init_desc = str(init_path) if init_path else "scratch"
@@ -357,6 +357,15 @@ def prepare_training(
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
     return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens, repeats,
                     [str(f) for f in extra])  # fmt: skip
+
+
+def recorded_init(out: Path) -> str | None:
+    """What a run's weights started from, as its config.json recorded it when training began."""
+    try:
+        init = json.loads((out / "config.json").read_text()).get("init")
+    except (OSError, ValueError):
+        return None
+    return init if isinstance(init, str) else None
 
 
 def plan_tilt(path: Path) -> float | None:
@@ -554,7 +563,7 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         targets = torch.cat([targets, job.rehearsal.targets])
     result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates,
                    screens=job.screens, repeats=job.repeats,
-                   rehearsed=0 if job.rehearsal is None else len(job.rehearsal))  # fmt: skip
+                   rehearsed=0 if job.rehearsal is None else len(job.rehearsal), init=job.init)  # fmt: skip
     fit = open_loop_fit(job.model, job.trials)
     info = {
         "condition": job.condition,

@@ -444,6 +444,7 @@ def train(
     screens: ScreenDonors | None = None,
     repeats: torch.Tensor | None = None,
     rehearsed: int = 0,
+    init: str | None = None,
 ) -> TrainResult:
     """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10).
 
@@ -455,6 +456,7 @@ def train(
     `repeats` (N,) int >= 1: how many times an epoch draws each row (None: once each).
     `rehearsed`: how many of the last rows are rehearsed trials, of which an epoch draws
     cfg.rehearse_draw when that is above 0.
+    `init`: what the weights started from (a path, "scratch"), recorded in config.json.
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
     if not 0 <= rehearsed <= images.shape[0]:
@@ -469,6 +471,8 @@ def train(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     config = {"condition": model.cfg.condition, "model": asdict(model.cfg), "train": cfg.to_dict()}
+    if init is not None:  # what the weights started from, so that a resumed run still knows
+        config["init"] = init
     write_json_atomic(config, out_dir / "config.json")
 
     weight = loss_weight(cfg, images.shape[1])
