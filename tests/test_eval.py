@@ -236,8 +236,24 @@ def test_merge_combines_runs_occluded_apart(tmp_path, runs):
     assert on_disk["merged_from"] == [str(a / "occlusion.json"), str(b / "occlusion.json")]
     with pytest.raises(VMDNNError, match="also in"):
         merge_results([a, a], tmp_path / "aa")
+    # one condition's times occluded apart, on a copy of its checkpoint, join into one curve
+    c = tmp_path / "c"
+    c.mkdir()
+    (c / "model.pt").write_bytes((a / "model.pt").read_bytes())
+    rc = occlude([86], "mstnn-slow", tmp_path, trials=1, workers=1, run_dir=c)
+    joined = merge_results([c, a], tmp_path / "ac")
+    assert joined["times"] == [61, 86] and joined["conditions"] == ["mstnn-slow"]
+    assert joined["pc_success"]["mstnn-slow"]["tr"] == {**ra["pc_success"]["mstnn-slow"]["tr"],
+                                                        **rc["pc_success"]["mstnn-slow"]["tr"]}  # fmt: skip
+    assert set(joined["aggregated"]["mstnn-slow"]["objxsub"]) == {"61", "86"}
+    assert len(joined["per_trial"]) == 4
+    with pytest.raises(VMDNNError, match="also in"):
+        merge_results([a, c, c], tmp_path / "acc")
+    save_checkpoint(c, "mstnn-slow", seed=1)  # other weights under the same name
+    with pytest.raises(VMDNNError, match="not the weights"):
+        merge_results([a, c], tmp_path / "ac")
     occlude([86], "cnn-fast", tmp_path, trials=1, workers=1, run_dir=b)
-    with pytest.raises(VMDNNError, match="times"):
+    with pytest.raises(VMDNNError, match="mstnn-slow lacks the occlusion times 86"):
         merge_results([a, b], tmp_path / "ab")
     one_line_error(["occlude", "--merge", str(a), "--merge", str(tmp_path / "none")], "no occlusion result")
     (b / "occlusion.json").write_text("{")

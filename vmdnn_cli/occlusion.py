@@ -248,7 +248,7 @@ def _summary_of(a: dict) -> dict:
 
 
 # ---------------------------------------------------------------- results of separate runs, merged
-MERGED_KEYS = ("times", "seed", "trials")  # what merged results must share
+MERGED_KEYS = ("seed", "trials")  # what merged results must share (times may be split between files)
 
 
 def read_result(path: str | Path) -> tuple[Path, dict]:
@@ -262,24 +262,36 @@ def read_result(path: str | Path) -> tuple[Path, dict]:
     except ValueError as e:
         raise VMDNNError(f"{f}: not readable JSON ({e}); run `vmdnn occlude` on that run again") from None
     if not isinstance(result, dict) or not all(
-        k in result for k in (*MERGED_KEYS, "conditions", "pc_success")
+        k in result for k in ("times", *MERGED_KEYS, "conditions", "pc_success")
     ):
         raise VMDNNError(f"{f}: not an occlusion result of `vmdnn occlude`")
     return f, result
 
 
+def _same_model(a: str, b: str) -> bool:
+    """Whether two recorded checkpoint paths hold the same weights (a copy counts as the same)."""
+    if a == b:
+        return True
+    try:
+        return Path(a).read_bytes() == Path(b).read_bytes()
+    except OSError:
+        return False
+
+
 def merge_results(paths: Sequence[str | Path], out_dir: str | Path = RUNS) -> dict:
     """One occlusion.json and Fig. 3 from conditions occluded in separate runs (nothing rolled out).
 
-    Each path is a run folder or an occlusion.json; all must share times, seed and trials, and
-    name each condition once. Writes `<out_dir>/occlusion.json|png`; returns the merged result.
+    Each path is a run folder or an occlusion.json; all must share seed and trials. A condition
+    may come from several files (its occlusion times run apart, e.g. 51/55/61 and 66/86 on a copy
+    of the checkpoint) when they hold the same weights and no time twice; every condition must end
+    up with the same times. Writes `<out_dir>/occlusion.json|png`; returns the merged result.
     """
     if not paths:
         raise VMDNNError("nothing to merge: name the run folders whose occlusion.json to combine")
     read = [read_result(p) for p in paths]
     (f0, first) = read[0]
-    by_condition: dict[str, dict] = {}
-    owner: dict[str, Path] = {}
+    times_of: dict[str, dict[int, Path]] = {}  # condition -> occlusion time -> the file that holds it
+    parts: dict[str, list[dict]] = {}
     for f, r in read:
         for key in MERGED_KEYS:
             if r[key] != first[key]:
@@ -287,16 +299,38 @@ def merge_results(paths: Sequence[str | Path], out_dir: str | Path = RUNS) -> di
                     f"{f}: {key} {r[key]} differs from {first[key]} in {f0}; merge runs of the same settings"
                 )
         for c in r["conditions"]:
-            if c in by_condition:
-                raise VMDNNError(f"{f}: condition {c} is also in {owner[c]}; merge each condition once")
-            by_condition[c], owner[c] = r, f
-    order = [c for c in CONDITIONS if c in by_condition] + [c for c in by_condition if c not in CONDITIONS]
-    merged = {key: first[key] for key in MERGED_KEYS}
+            held = times_of.setdefault(c, {})
+            for t in r["times"]:
+                if t in held:
+                    raise VMDNNError(
+                        f"{f}: condition {c} at t={t} is also in {held[t]}; merge each condition and time once"
+                    )
+                held[t] = f
+            if parts.get(c):
+                a, b = parts[c][0]["checkpoints"].get(c, ""), r["checkpoints"].get(c, "")
+                if not _same_model(a, b):
+                    raise VMDNNError(
+                        f"{f}: condition {c} was occluded with {b}, not the weights of {a}; merge one model a condition"
+                    )
+            parts.setdefault(c, []).append(r)
+    times = sorted({t for held in times_of.values() for t in held})
+    for c, held in times_of.items():
+        if sorted(held) != times:
+            lacks = ", ".join(str(t) for t in times if t not in held)
+            raise VMDNNError(
+                f"condition {c} lacks the occlusion times {lacks}; merge results that cover the same times"
+            )
+    order = [c for c in CONDITIONS if c in parts] + [c for c in parts if c not in CONDITIONS]
+    merged = {"times": times, **{key: first[key] for key in MERGED_KEYS}}
     merged["conditions"] = order
-    for key in ("checkpoints", "pc_success", "no_occlusion", "aggregated"):
-        merged[key] = {
-            c: by_condition[c].get(key, {}).get(c) for c in order if c in by_condition[c].get(key, {})
-        }
+    for key in ("checkpoints", "no_occlusion"):
+        merged[key] = {c: r[key][c] for c in order for r in parts[c][:1] if c in r.get(key, {})}
+    for key in ("pc_success", "aggregated"):  # {condition: {split: {t: ...}}}, times joined per split
+        merged[key] = {}
+        for c in order:
+            cells = [r[key][c] for r in parts[c] if c in r.get(key, {})]
+            if cells:
+                merged[key][c] = {s: {k: v for cell in cells for k, v in cell.get(s, {}).items()} for s in cells[0]}
     merged["skipped"] = {}
     merged["per_trial"] = [t for _, r in read for t in r.get("per_trial", [])]
     merged["merged_from"] = [str(f) for f, _ in read]

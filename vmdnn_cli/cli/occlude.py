@@ -97,7 +97,8 @@ def register(app: typer.Typer) -> None:
             list[Path] | None,
             typer.Option(
                 help="Run folder (or occlusion.json) occluded on its own; repeat to combine their results "
-                "into <runs>/occlusion.json and one figure, rolling nothing out.",
+                "into <runs>/occlusion.json and one figure, rolling nothing out (a condition's times may come "
+                "from several of them, with the same weights).",
                 show_default=False,
             ),
         ] = None,
