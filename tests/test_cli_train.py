@@ -54,6 +54,10 @@ def test_train_writes_its_files_and_resumes(tr):
     assert "resuming" in r.output and "resumed from epoch 2" in r.output
     assert log_epochs(out) == [1, 2, 3] and load_checkpoint(out / "model.pt")["epoch"] == 3
     assert json.loads((out / "fit.json").read_text())["init"] == "scratch"  # kept across the resume
+    assert "were trained with" not in r.output  # the same settings: nothing to say
+    r = vmdnn("train", "--condition", "mstnn-slow", "--epochs", "4", "--batch-size", "2", "--jitter", "0.5")
+    assert r.exit_code == 0, r.output
+    assert "note: its epochs so far were trained with jitter 1 (now 0.5); the rest use the settings above" in r.output
 
 
 def test_ctrl_c_keeps_the_checkpoint_and_the_same_command_resumes(tr, monkeypatch):
@@ -270,7 +274,7 @@ def test_screen_swap(tr):
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.7")
     assert r.exit_code != 0 and "stretch must be in 0..0.5" in r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "scaled", "--swap", "0", "--scale", "0.12",
-              "--rehearse", "none")  # fmt: skip
+              "--scale-chance", "1", "--rehearse", "none")  # fmt: skip
     assert r.exit_code == 0 and "screen scale: each drawn trial's screen picture 0.88-1.12 times its size" in r.output, r.output
     assert "screen swap" not in r.output and "screen stretch" not in r.output
     assert train_run.recipe_of(tr / "scaled")["scale"] == 0.12
@@ -281,7 +285,7 @@ def test_screen_swap(tr):
     assert r.exit_code == 0 and "screen scale: with chance 0.5 a drawn trial's screen picture 0.88-1.12" in r.output, r.output
     assert train_run.recipe_of(tr / "halfscaled")["scale_chance"] == 0.5
     assert train_run.recipe_of(tr / "scaled")["scale_chance"] == 1.0
-    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale-chance", "0.5")
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale", "0", "--scale-chance", "0.5")
     assert r.exit_code != 0 and "--scale-chance 0.5: the screen is not scaled (give --scale above 0)" in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--scale", "0.1", "--scale-chance", "2")
     assert r.exit_code != 0 and "scale_chance must be in 0..1" in r.output, r.output
@@ -290,15 +294,18 @@ def test_screen_swap(tr):
     # on by default (0.5) when the clips are there, off in the paper recipe
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "default", "--rehearse", "none")
     assert r.exit_code == 0 and "with chance 0.5" in r.output, r.output
+    assert "screen scale: with chance 0.5 a drawn trial's screen picture 0.88-1.12" in r.output, r.output
     assert train_run.recipe_of(tr / "default")["swap"] == 0.5
+    assert (train_run.recipe_of(tr / "default")["scale"], train_run.recipe_of(tr / "default")["scale_chance"]) == (0.12, 0.5)
     r = vmdnn("train", "-c", "cnn-fast", "--recipe", "paper", "--epochs", "1", "--out", "paper")
-    assert r.exit_code == 0 and "screen swap" not in r.output, r.output
+    assert r.exit_code == 0 and "screen swap" not in r.output and "screen scale" not in r.output, r.output
     for p in (tr / "data" / "pretrain").glob("gesture_*.mcap"):
         p.unlink()
     # without clips: the default is off with a note, an explicit --swap refused in one line
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "noclips", "--rehearse", "none")
     assert r.exit_code == 0 and "screen swap off: no pretrain gesture clips" in r.output, r.output
-    assert train_run.recipe_of(tr / "noclips")["swap"] == 0.0
+    assert "screen scale off: no pretrain gesture clips" in r.output, r.output
+    assert train_run.recipe_of(tr / "noclips")["swap"] == 0.0 and train_run.recipe_of(tr / "noclips")["scale"] == 0.0
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--swap", "0.5")
     assert r.exit_code != 0 and "--swap needs the pretrain split's gesture clips" in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--stretch", "0.1")

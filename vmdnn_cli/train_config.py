@@ -5,14 +5,18 @@
     >>> cfg = TrainConfig(epochs=100)            # the default recipe, shorter
 
 The default departs from the paper to fit a laptop CPU: mini-batches of 10 trials, Adam with a
-cosine-decayed learning rate (2e-3 -> 2e-4) instead of per-trial SGD at a constant 0.01. The
-objective is the paper's (eq. 5-8): KL summed over steps and groups plus the 0.0005 L2 term on
-kernels and weights, not biases (Adam's coupled weight decay adds exactly that gradient term).
-Measured on a 2-core CPU shared with other jobs (1 torch thread, see `training.set_threads`): an
-epoch of 200 trials x 120 steps (20 updates) takes 1.2-1.3 s, 1.9 s with the 99 rehearsed grasp trials
-and the image jitter of the default (30 updates), so the default 1,000 epochs take about 33 minutes
-(21 without them). The default's jitter and rehearsal are not in the paper (docs/training.md).
-The paper's recipe makes 200 updates an epoch (3.8 s here: about 14 hours for 13,000 epochs).
+cosine-decayed learning rate (2e-3 -> 2e-4) over 2,000 epochs instead of per-trial SGD at a
+constant 0.01 over 13,000. The objective is the paper's (eq. 5-8): KL summed over steps and groups
+plus the 0.0005 L2 term on kernels and weights, not biases (Adam's coupled weight decay adds exactly
+that gradient term). On top of the paper's data the default trains the pretrain split's 99 grasp
+trials beside TR and augments the screen (the gesture re-timed and re-lit, another performance of
+it pasted on half the drawn trials, the picture scaled by up to 12 % on half of them); none of that
+is in the paper (docs/training.md says why each is there and what it was measured to do).
+Measured on a 2-core CPU shared with another job (1 torch thread, see `training.set_threads`): an
+epoch of the default (196 TR + 99 rehearsed trials, 30 updates) takes 4.4-4.7 s, so the default's
+2,000 epochs take 2.4-2.8 hours a condition (146-171 min summed over the epochs of the four runs
+of docs/results.md). The paper's recipe makes 200 updates an epoch (3.8 s here without the
+augmentation: about 14 hours for 13,000 epochs).
 """
 
 from __future__ import annotations
@@ -33,8 +37,10 @@ class TrainConfig:
     """Learning rate; the paper's eta is 0.01 with SGD (§IV-B)."""
     lr_schedule: str = "cosine"
     """'constant' (the paper) or 'cosine': lr falls from lr to lr / 10 over the epochs."""
-    epochs: int = 1000
-    """Passes over the training trials; the paper trains 13,000 (§IV-B)."""
+    epochs: int = 2000
+    """Passes over the training trials; the paper trains 13,000 (§IV-B). 1,000 (the default until
+    the twenty-ninth session) fits TR as well but generalizes less with the screen scale on
+    (docs/training.md)."""
     batch_size: int = 10
     """Trials per update; the paper updates after every trial (§III-F), i.e. 1."""
     weight_decay: float = 0.0005
@@ -62,14 +68,16 @@ class TrainConfig:
     """Largest relative change (0..0.5) of the width and the height of the screen's picture during
     the gesture phase, drawn apart for each drawn trial (`augment.ScreenDonors.stretch`, needs the
     pretrain gesture clips like `swap`; not in the paper, see docs/training.md; 0: off)."""
-    scale: float = 0.0
+    scale: float = 0.12
     """Largest relative change (0..0.5) of the screen picture's size during the gesture phase, one
     factor for its width and height drawn in 1 +- scale for each drawn trial, about the figure's
     base (`augment.ScreenDonors.scale`: a taller or shorter person, proportions kept; needs the
-    pretrain gesture clips like `swap`; not in the paper, see docs/training.md; 0: off)."""
-    scale_chance: float = 1.0
+    pretrain gesture clips like `swap`; not in the paper, see docs/training.md; 0: off). The
+    default 0.12 covers the novel subject, drawn about a tenth shorter than any training subject
+    (docs/evaluation.md, item 22)."""
+    scale_chance: float = 0.5
     """Chance (0..1) that a drawn trial's screen is scaled when `scale` > 0; the others keep the
-    recorded size, so the training subjects are seen at their own heights too (an experiment, see
+    recorded size, so the training subjects are seen at their own heights too (see
     docs/training.md; 1: every drawn trial, the sixteenth session's `--scale`)."""
     tilted_repeat: int = 1
     """How many times an epoch draws each trial whose tutor grasp pitched the fingers by
@@ -170,6 +178,8 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
         augment=0.0,
         jitter=0.0,
         swap=0.0,
+        scale=0.0,
+        scale_chance=1.0,
         rehearse=False,
     ),
 }

@@ -349,6 +349,9 @@ def prepare_training(
         notes += init_hand_notes(init_path)
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
+        changed = changed_settings(load_checkpoint(out / CHECKPOINT).get("train_config", {}), cfg)
+        if changed:
+            notes.append(f"note: its epochs so far were trained with {changed}; the rest use the settings above")
         init_desc = recorded_init(out) or f"resumed (epoch {start})"  # runs from before config.json kept it
     else:
         notes.append(init_note)
@@ -451,6 +454,19 @@ def rehearsal_kind(folder: str | Path) -> str:
     return "cued" if _holds(folder, "cued") else "grasp"
 
 
+RESUME_FREE = ("epochs", "checkpoint_every", "num_threads", "device")  # settings a resumed run may change
+
+
+def changed_settings(stored: dict, cfg: TrainConfig) -> str:
+    """'scale 0 (now 0.12), ...' for the recipe settings a checkpoint was trained with that differ
+    from `cfg` (not epochs and the machine's); '' when none do or the checkpoint does not say."""
+    now = cfg.to_dict()
+    diff = [f"{k} {stored[k]:g} (now {now[k]:g})" if isinstance(now[k], float) and isinstance(stored[k], int | float)
+            else f"{k} {stored[k]} (now {now[k]})"
+            for k in now if k not in RESUME_FREE and k in stored and stored[k] != now[k]]  # fmt: skip
+    return ", ".join(diff)
+
+
 def init_hand_notes(init: Path | None) -> list[str]:
     """A note when `init` is a pretraining (its folder's pretrain.json) whose grasps were recorded
     with another hand than the scene's: it learnt to close and lift with other fingers (the
@@ -534,7 +550,8 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["swap"] = train_cfg.get("swap", 0.0)
     options["stretch"] = train_cfg.get("stretch", 0.0)
     options["scale"] = train_cfg.get("scale", 0.0)
-    options["scale_chance"] = train_cfg.get("scale_chance", 1.0)
+    # a chance means nothing without the scale (and is refused beside --scale 0)
+    options["scale_chance"] = train_cfg.get("scale_chance", 1.0) if options["scale"] > 0 else 1.0
     options["ema"] = train_cfg.get("ema", 0.0)
     options["gesture_loss"] = train_cfg.get("gesture_loss", 0.0)
     options["pfc_noise"] = train_cfg.get("pfc_noise", 0.0)
