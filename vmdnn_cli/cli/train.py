@@ -86,7 +86,8 @@ def register(app: typer.Typer) -> None:
         epochs: Annotated[
             int | None,
             typer.Option(
-                help="Total epochs (a resumed run continues up to it) (default: the recipe's).",
+                help="Total epochs (a resumed run continues up to it) (default: the recipe's: "
+                f"{TRAIN_CONFIGS['default'].epochs:,} for default, {TRAIN_CONFIGS['paper'].epochs:,} for paper).",
                 show_default=False,
             ),
         ] = None,
@@ -163,7 +164,7 @@ def register(app: typer.Typer) -> None:
             typer.Option(
                 help="Largest relative change 0..0.5 of the screen picture's size during the gesture "
                 "phase, one factor for width and height (a taller or shorter person) drawn per drawn "
-                "trial (default: the recipe's, 0 = off).",
+                f"trial (default: the recipe's, {TRAIN_CONFIGS['default'].scale:g} for default; 0 = off).",
                 show_default=False,
             ),
         ] = None,
@@ -171,7 +172,7 @@ def register(app: typer.Typer) -> None:
             float | None,
             typer.Option(
                 help="Chance 0..1 that a drawn trial's screen is scaled (--scale); the others keep their "
-                "size (default: the recipe's, 1 = every drawn trial).",
+                f"size (default: the recipe's, {TRAIN_CONFIGS['default'].scale_chance:g} for default; 1 = every drawn trial).",
                 show_default=False,
             ),
         ] = None,
