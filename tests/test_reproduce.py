@@ -1,9 +1,11 @@
 """`vmdnn reproduce`: the whole chain at a tiny scale, real scene and training; resume; the page."""
 
+import json
 import re
 from pathlib import Path
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from vmdnn_cli.cli import app
@@ -82,3 +84,16 @@ def test_reproduce_runs_every_stage_then_resumes(tmp_path):
     assert len(other_images) == len(images)
     for rel in other_images:
         assert rel.startswith("img/results-other/") and (tmp_path / "page" / rel).is_file(), rel
+    # a run trained with another recipe (an older default) is refused, not resumed or passed as done
+    assert plan.key()["train_recipe"]["scale"] == 0.12  # a changed default changes the plan: stages rerun
+    ckpt_path = tmp_path / "runs" / "cnn-fast" / "model.pt"
+    ckpt = load_checkpoint(ckpt_path)
+    ckpt["train_config"]["scale"] = 0.0
+    torch.save(ckpt, ckpt_path)
+    state_path = tmp_path / "runs" / "reproduce.json"
+    saved = json.loads(state_path.read_text())
+    del saved["stages"]["train:cnn-fast"]
+    state_path.write_text(json.dumps(saved))
+    with pytest.raises(VMDNNError, match=r"was trained with scale 0 \(now 0.12\).*move .* away"):
+        reproduce(plan)
+    assert load_checkpoint(ckpt_path)["epoch"] == 3  # nothing trained over it

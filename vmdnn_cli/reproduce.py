@@ -12,8 +12,10 @@ three seeds of mstnn-slow, the twenty-first session: no split gained, 45 minutes
 Two named plans: `FULL` (the paper's scale; data/, runs/, docs/results.md; hours on a 2-core CPU)
 and `QUICK` (the same chain at a small scale in a few minutes; data/quick/, runs/quick/,
 runs/quick/results.md). Every stage is skipped when `<runs>/reproduce.json` records it as done with
-the same settings; the stages themselves resume too (collect skips complete files, training
-continues from its checkpoint), so an interrupted reproduction goes on where it stopped.
+the same settings (the default training recipe's included); the stages themselves resume too
+(collect skips complete files, training continues from its checkpoint), so an interrupted
+reproduction goes on where it stopped. A checkpoint trained with other recipe settings (an older
+default's) is refused, not continued under the new ones.
 
     >>> state = reproduce(QUICK, on_progress=print)
     >>> state["stages"]["eval:mstnn-slow"]["seconds"]
@@ -31,7 +33,8 @@ from pathlib import Path
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.results_page import write_results_page
-from vmdnn_cli.train_config import DaggerConfig
+from vmdnn_cli.train_config import TRAIN_CONFIGS, DaggerConfig
+from vmdnn_cli.train_run import RESUME_FREE
 from vmdnn_cli.training import cpu_cores, write_json_atomic
 
 # on_progress(stage, done, total, info): one call per unit of work (trial, epoch, rollout, panel)
@@ -69,6 +72,8 @@ class ReproducePlan:
         d = asdict(self)
         for k in ("name", "workers", "results"):
             d.pop(k)
+        # the training recipe the stages run with, so a changed default does not pass for done
+        d["train_recipe"] = {k: v for k, v in TRAIN_CONFIGS["default"].to_dict().items() if k not in RESUME_FREE}
         return json.loads(json.dumps(d, default=str))
 
 
@@ -177,10 +182,18 @@ def _run_stage(name: str, plan: ReproducePlan, report: OnProgress, state: dict) 
                      seed=plan.seed, on_progress=lambda st, e, n, rec: report(f"{name} {st}", e, n, ""))  # fmt: skip
         return {"checkpoint": str(r.grasp.checkpoint)}
     if kind == "train":
-        from vmdnn_cli.train_run import prepare_training, run_training
+        from vmdnn_cli.train_run import changed_settings, prepare_training, run_training
+        from vmdnn_cli.training import load_checkpoint
 
         job = prepare_training(arg, data=data / "tr", out=runs / arg, epochs=plan.train_epochs, seed=plan.seed,
                                pretrain_runs=runs / "pretrain")  # fmt: skip
+        if job.start_epoch:  # a run left by another recipe (an older default, a hand-run option) is not resumed
+            changed = changed_settings(load_checkpoint(job.out / "model.pt").get("train_config", {}), job.cfg)
+            if changed:
+                raise VMDNNError(
+                    f"{job.out / 'model.pt'} was trained with {changed}: not this reproduction's recipe; "
+                    f"move {job.out} away (or give --runs DIR) to train it afresh"
+                )
         r = run_training(job, on_progress=lambda st, e, n, rec: report(name, e, n, ""))
         return {
             "fit": {k: r.fit[k] for k in ("joint_err_deg", "joint_err_deg_p95", "grasp_err", "foveation_err")}
