@@ -182,18 +182,15 @@ def _run_stage(name: str, plan: ReproducePlan, report: OnProgress, state: dict) 
                      seed=plan.seed, on_progress=lambda st, e, n, rec: report(f"{name} {st}", e, n, ""))  # fmt: skip
         return {"checkpoint": str(r.grasp.checkpoint)}
     if kind == "train":
-        from vmdnn_cli.train_run import changed_settings, prepare_training, run_training
-        from vmdnn_cli.training import load_checkpoint
+        from vmdnn_cli.train_run import prepare_training, run_training
 
         job = prepare_training(arg, data=data / "tr", out=runs / arg, epochs=plan.train_epochs, seed=plan.seed,
                                pretrain_runs=runs / "pretrain")  # fmt: skip
-        if job.start_epoch:  # a run left by another recipe (an older default, a hand-run option) is not resumed
-            changed = changed_settings(load_checkpoint(job.out / "model.pt").get("train_config", {}), job.cfg)
-            if changed:
-                raise VMDNNError(
-                    f"{job.out / 'model.pt'} was trained with {changed}: not this reproduction's recipe; "
-                    f"move {job.out} away (or give --runs DIR) to train it afresh"
-                )
+        if job.changed:  # a run left by another recipe (an older default, a hand-run option) is not resumed
+            raise VMDNNError(
+                f"{job.out / 'model.pt'} was trained with {job.changed}: not this reproduction's recipe; "
+                f"move {job.out} away (or give --runs DIR) to train it afresh"
+            )
         r = run_training(job, on_progress=lambda st, e, n, rec: report(name, e, n, ""))
         return {
             "fit": {k: r.fit[k] for k in ("joint_err_deg", "joint_err_deg_p95", "grasp_err", "foveation_err")}

@@ -169,6 +169,7 @@ class TrainJob:
     screens: ScreenDonors | None = None  # other performances of each row's gesture (--swap)
     repeats: torch.Tensor | None = None  # draws an epoch per row, trials then rehearsal (--tilted-repeat)
     donors: list[str] = field(default_factory=list)  # the --donors folders among them
+    changed: str = ""  # a resumed checkpoint's recipe settings that differ from cfg (changed_settings)
 
 
 @dataclass
@@ -347,6 +348,7 @@ def prepare_training(
     notes += hand_notes([Path(data), *([rehearsal.folder] if rehearsal else []), *perturbed])
     if not start:
         notes += init_hand_notes(init_path)
+    changed = ""
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
         changed = changed_settings(load_checkpoint(out / CHECKPOINT).get("train_config", {}), cfg)
@@ -359,7 +361,7 @@ def prepare_training(
     if start >= cfg.epochs:
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
     return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens, repeats,
-                    [str(f) for f in extra])  # fmt: skip
+                    [str(f) for f in extra], changed)  # fmt: skip
 
 
 def recorded_init(out: Path) -> str | None:
