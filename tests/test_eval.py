@@ -108,6 +108,11 @@ def test_make_batches_groups_and_spreads():
     jobs = make_batches(tasks, workers=2, batch_size=8)
     assert [idx for idx, _, _ in jobs] == [[0, 1, 2], [3, 4], [5], [6]]
     assert all(width == 8 for _, _, width in jobs)
+    # past whole rounds of full batches the rest is shared out: 21 on 2 workers = 8 + 8 + 3 + 2
+    jobs = make_batches([RolloutTask("a", specs[0])] * 21, workers=2, batch_size=8)
+    assert [len(idx) for idx, _, _ in jobs] == [8, 8, 3, 2]
+    assert [i for idx, _, _ in jobs for i in idx] == list(range(21))
+    assert all(width == 8 for _, _, width in jobs)
 
 
 def test_evaluate_writes_eval_json_md_and_recordings(runs):

@@ -50,4 +50,4 @@ HIGH = RANGES[:, 1]
 
 def clip(values: np.ndarray) -> np.ndarray:
     """Clip an (..., 11) array of analog values into the channels' ranges."""
-    return np.clip(values, LOW, HIGH)
+    return np.minimum(np.maximum(values, LOW), HIGH)  # np.clip's values, at half its overhead

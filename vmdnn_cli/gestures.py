@@ -179,13 +179,15 @@ def _draw(subject: Subject, angles: np.ndarray, lean: float, w: int, h: int) -> 
     sx, sy = w / _REF_W, h / _REF_H
     unit = _BODY_PX * subject.height  # reference pixels per body unit
     cx = _REF_W / 2 + subject.x_offset
-    c, s = np.cos(np.radians(lean)), np.sin(np.radians(lean))
+    # Python floats, not numpy scalars: the same IEEE doubles (same pixels), 3x faster to round
+    c, s = float(np.cos(np.radians(lean))), float(np.sin(np.radians(lean)))
 
     def pt(x: float, y: float) -> tuple[int, int]:  # body units -> fixed-point image pixels
+        x, y = float(x), float(y)
         xr, yr = x * c + y * s, -x * s + y * c
         return round((cx + unit * xr) * sx * 16), round((_HIP_Y - unit * yr) * sy * 16)
 
-    k = unit * np.sqrt(sx * sy)  # image pixels per body unit
+    k = unit * float(np.sqrt(sx * sy))  # image pixels per body unit
 
     def thick(t: float) -> int:
         return max(1, round(t * k))

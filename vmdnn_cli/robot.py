@@ -5,7 +5,8 @@ paths and ~110k-triangle visuals; PyBullet cannot use it as shipped and TinyRend
 ~11 ms a frame. `derive_urdf()` keeps the kinematic chain we need (root → torso → chest → neck →
 head, chest → right arm → r_hand), freezes the joints nobody controls (torso, neck roll), drops
 legs, the left arm and the sensor/skin frames, decimates every mesh by vertex clustering into a
-small OBJ (also used for collision), hides the head shell the eye camera sits in, and adds a hand
+small OBJ (also used for collision), gives the links the eye never sees (trunk, neck, the head shell
+the camera sits in) an empty visual so that TinyRenderer skips their triangles, and adds a hand
 with fingers to `r_hand`: a thumb that opposes an index and a middle finger plus a ring/little
 pair, 9 revolute joints driven by one grasp synergy (see `HAND_JOINTS`, `grasp_synergy`).
 The result is cached under `$VMDNN_CACHE` (default `~/.cache/vmdnn`), keyed by a content hash.
@@ -29,13 +30,17 @@ from vmdnn_cli.channels import JOINTS
 from vmdnn_cli.errors import VMDNNError
 
 MODEL = "iCubGazeboV2_5"
-DERIVE_VERSION = "9"  # bump when the derivation below changes (invalidates caches)
+DERIVE_VERSION = "10"  # bump when the derivation below changes (invalidates caches)
 KEEP_LINKS = (
     "root_link", "torso_1", "torso_2", "chest", "neck_1", "neck_2", "head",
     "r_shoulder_1", "r_shoulder_2", "r_shoulder_3", "r_upper_arm", "r_elbow_1",
     "r_forearm", "r_wrist_1", "r_hand",
 )  # fmt: skip
-HIDDEN_VISUALS = ("head", "neck_1", "neck_2")  # the eye camera sits inside these shells
+# Links the left eye never sees, over the neck's whole range at the widest field of view (the trunk
+# is fixed, the head carries the camera; tests/test_robot.py renders them alone to check). PyBullet
+# draws a link without a <visual> from its collision mesh, so they get an empty one instead: the
+# images are unchanged and TinyRenderer skips ~1,500 triangles a frame (bench/bench_render.py).
+UNSEEN_VISUALS = ("root_link", "torso_1", "torso_2", "chest", "neck_1", "neck_2", "head")
 REPLACED = ("r_hand",)  # the shipped rigid mitten: replaced by the palm and fingers below
 # The posture of the joints nobody controls (degrees), folded into their fixed origins.
 FIXED_POSTURE: dict[str, float] = {}  # e.g. {"torso_pitch": 10.0}; the default is upright
@@ -84,7 +89,7 @@ def _closed_for(spread: float) -> tuple[tuple[str, float], ...]:
 
 def grasp_synergy(level: float) -> dict[str, float]:
     """Hand joint angles (rad) for a grasp level 1 (open) .. 10 (closed)."""
-    s = float(np.clip((level - 1.0) / 9.0, 0.0, 1.0))
+    s = float(min(max((level - 1.0) / 9.0, 0.0), 1.0))
     return {name: s * closed for name, closed in _closed_for(SPREAD)}
 
 
@@ -243,7 +248,7 @@ def _bake_rotation(joint: ET.Element, angle: float) -> None:
     origin.set("rpy", f"{roll:.9f} {pitch:.9f} {yaw:.9f}")
 
 
-def _derive(src: Path, out_dir: Path, full_meshes: bool = False) -> str:
+def _derive(src: Path, out_dir: Path, full_meshes: bool = False, draw_unseen: bool = False) -> str:
     root = ET.parse(src).getroot()
     mesh_root = src.parent.parent.parent / "meshes"
     robot = ET.Element("robot", name="icub_upper_body")
@@ -259,7 +264,7 @@ def _derive(src: Path, out_dir: Path, full_meshes: bool = False) -> str:
                 mesh = el.find("geometry/mesh")
                 if mesh is None:
                     continue
-                if tag == "visual" and name in HIDDEN_VISUALS:
+                if tag == "visual" and name in UNSEEN_VISUALS and not draw_unseen:
                     link.remove(el)
                     continue
                 rel = mesh.get("filename").replace("package://iCub/meshes/", "")
@@ -274,6 +279,9 @@ def _derive(src: Path, out_dir: Path, full_meshes: bool = False) -> str:
                     _write_obj(obj, verts, faces)
                 mesh.set("filename", obj.name)
                 mesh.attrib.pop("scale", None)
+        if name in UNSEEN_VISUALS and not draw_unseen:
+            empty = ET.SubElement(ET.SubElement(link, "visual"), "geometry")
+            ET.SubElement(empty, "box", size="0 0 0")
         robot.append(link)
     for joint in root.findall("joint"):
         if joint.find("parent").get("link") in KEEP_LINKS and joint.find("child").get("link") in KEEP_LINKS:
@@ -292,20 +300,21 @@ def _derive(src: Path, out_dir: Path, full_meshes: bool = False) -> str:
     return ET.tostring(robot, encoding="unicode")
 
 
-def derive_urdf(out_dir: Path | None = None, full_meshes: bool = False) -> Path:
+def derive_urdf(out_dir: Path | None = None, full_meshes: bool = False, draw_unseen: bool = False) -> Path:
     """Write (once) and return the path of the loadable upper-body URDF (`full_meshes`: keep the
-    shipped ~110k-triangle meshes instead of the decimated ones, for benchmarks)."""
+    shipped ~110k-triangle meshes instead of the decimated ones; `draw_unseen`: keep the meshes of
+    UNSEEN_VISUALS as visuals too; both for benchmarks and tests)."""
     src = source_urdf()
     key = hashlib.sha1((DERIVE_VERSION + str(src.stat().st_size) + str(VOXEL) + str(sorted(COARSE_VOXEL.items()))
                         + str(sorted(FIXED_POSTURE.items())) + (f"spread{SPREAD}" if SPREAD else "")).encode()).hexdigest()[:10]
-    out_dir = Path(out_dir) if out_dir else cache_dir() / f"icub_{key}{'_full' if full_meshes else ''}"
+    out_dir = Path(out_dir) if out_dir else cache_dir() / f"icub_{key}{'_full' if full_meshes else ''}{'_drawn' if draw_unseen else ''}"
     urdf = out_dir / "icub_upper_body.urdf"
     if urdf.exists():
         return urdf
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         tmp = urdf.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(_derive(src, out_dir, full_meshes))
+        tmp.write_text(_derive(src, out_dir, full_meshes, draw_unseen))
         os.replace(tmp, urdf)
     except OSError as e:
         raise VMDNNError(f"cannot write the derived iCub URDF under {out_dir}: {e.strerror}") from e

@@ -23,7 +23,6 @@ state, executed commands, phases, and every layer's activations (V_F, V_S, PFC, 
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import os
 import time
@@ -225,17 +224,27 @@ def _do_batch(job: tuple[list[int], list[RolloutTask], int]) -> tuple[list[int],
 
 
 def make_batches(tasks: Sequence[RolloutTask], workers: int, batch_size: int) -> list[tuple]:
-    """Group tasks by (checkpoint, occlusion, guidance) in order and cut each group into batches; a small
-    group is cut finer so that every worker gets a batch."""
+    """Group tasks by (checkpoint, occlusion, guidance) in order and cut each group into batches.
+
+    Full batches go first; what is left over a whole round of `workers` full batches is cut into
+    `workers` near-equal batches, so that the last round keeps every worker busy (520 trials on 2
+    workers: 64 batches of 8, then 4 + 4 rather than one of 8 with the other worker idle). Results
+    do not depend on the cut: every batch runs the model on `batch_size` rows (rollout_batch).
+    """
     groups: dict[tuple, list[int]] = {}
     for i, t in enumerate(tasks):
         groups.setdefault((t.checkpoint, t.occlude_from, t.guide is not None, t.beta), []).append(i)
     jobs = []
     for idx in groups.values():
-        size = max(1, min(batch_size, math.ceil(len(idx) / workers)))
-        for k in range(0, len(idx), size):
+        rounds = len(idx) // (workers * batch_size)
+        rest = len(idx) - rounds * workers * batch_size
+        parts = min(workers, rest)
+        sizes = [batch_size] * (rounds * workers) + [rest // parts + int(j < rest % parts) for j in range(parts)]
+        k = 0
+        for size in sizes:
             chunk = idx[k : k + size]
             jobs.append((chunk, [tasks[i] for i in chunk], batch_size))
+            k += size
     return jobs
 
 

@@ -63,6 +63,8 @@ class VMDNNScene(gym.Env):
         self.action_space = spaces.Box(channels.LOW, channels.HIGH, dtype=np.float64)
         self.client = p.connect(p.DIRECT)
         self.urdf = derive_urdf()  # resolved once: every reset loads it into a fresh world
+        self._eye_offset = np.array(c.eye_offset)  # constants of every frame, made once
+        self._eye_tilt = eye_tilt_matrix(c.eye_tilt)
         self._build_world()
         self.spec_: TrialSpec | None = None
         self.t = 0
@@ -112,6 +114,7 @@ class VMDNNScene(gym.Env):
         self.screen = p.createMultiBody(0, -1, vis, (sx + 0.005, sy, sz), physicsClientId=cid)
         # the screen's corners (top-left, top-right, bottom-right, bottom-left as the robot sees it)
         self.screen_corners = np.array([(sx, sy + w, sz + h), (sx, sy - w, sz + h), (sx, sy - w, sz - h), (sx, sy + w, sz - h)])
+        self._corners_h = np.c_[self.screen_corners, np.ones(4)].T  # (4, 4) homogeneous, one per column
         self.screen_frames: np.ndarray | None = None
         self.screen_image: np.ndarray | None = None
         self._shapes: dict[str, tuple[int, int]] = {}
@@ -232,7 +235,7 @@ class VMDNNScene(gym.Env):
     def fov(self, level: float) -> float:
         """Vertical field of view (degrees) for a foveation level 1..10: zoom, centred."""
         c = self.cfg
-        s = (np.clip(level, 1, 10) - 1) / 9
+        s = (min(max(level, 1.0), 10.0) - 1) / 9
         # interpolate the tangent so zoom is linear in magnification
         t = math.tan(math.radians(c.fov_wide / 2)) * (1 - s) + math.tan(math.radians(c.fov_narrow / 2)) * s
         return math.degrees(2 * math.atan(t))
@@ -241,8 +244,8 @@ class VMDNNScene(gym.Env):
         """Left-eye position and rotation (columns: left, up, forward) in the world."""
         ls = p.getLinkState(self.robot, self.head_link, computeForwardKinematics=True, physicsClientId=self.client)
         R = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)  # head: x left, y up, z forward
-        pos = np.array(ls[4]) + R @ np.array(self.cfg.eye_offset)
-        return pos, R @ eye_tilt_matrix(self.cfg.eye_tilt)
+        pos = np.array(ls[4]) + R @ self._eye_offset
+        return pos, R @ self._eye_tilt
 
     def render_frame(self, fovea: float | None = None) -> np.ndarray:
         """The left-eye image as mono8 (48, 64)."""
@@ -270,7 +273,7 @@ class VMDNNScene(gym.Env):
             return
         h, w = gray.shape
         M = np.array(proj).reshape(4, 4).T @ np.array(view).reshape(4, 4).T  # column-major lists
-        clip = M @ np.c_[self.screen_corners, np.ones(4)].T
+        clip = M @ self._corners_h
         ndc = clip[:2] / clip[3]
         dst = np.stack([(ndc[0] + 1) / 2 * w, (1 - ndc[1]) / 2 * h], 1).astype(np.float32)
         fh, fw = self.screen_image.shape
