@@ -37,7 +37,7 @@ KEEP_LINKS = (
     "r_forearm", "r_wrist_1", "r_hand",
 )  # fmt: skip
 # Links the left eye never sees, over the neck's whole range at the widest field of view (the trunk
-# is fixed, the head carries the camera; tests/test_robot.py renders them alone to check). PyBullet
+# is fixed, the head carries the camera; tests/test_eye_view.py renders them alone to check). PyBullet
 # draws a link without a <visual> from its collision mesh, so they get an empty one instead: the
 # images are unchanged and TinyRenderer skips ~1,500 triangles a frame (bench/bench_render.py).
 UNSEEN_VISUALS = ("root_link", "torso_1", "torso_2", "chest", "neck_1", "neck_2", "head")
