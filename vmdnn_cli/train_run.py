@@ -65,8 +65,14 @@ def seed_everything(seed: int) -> None:
 
 def checkpoint_epoch(path: Path, cfg: ModelConfig, option: str = "--out") -> int:
     """Epochs done by the checkpoint at `path` (0 if none); VMDNNError if it belongs to another model."""
+    return resume_point(path, cfg, option)[0]
+
+
+def resume_point(path: Path, cfg: ModelConfig, option: str = "--out") -> tuple[int, dict]:
+    """checkpoint_epoch's epochs and the train config the checkpoint was trained with ({} if none),
+    from one read of the file."""
     if not path.exists():
-        return 0
+        return 0, {}
     ckpt = load_checkpoint(path)
     if ckpt["config"] != asdict(cfg):
         other = ckpt.get("condition")
@@ -78,7 +84,7 @@ def checkpoint_epoch(path: Path, cfg: ModelConfig, option: str = "--out") -> int
         raise VMDNNError(
             f"{path} is a checkpoint of {what}; pass another {option} or delete {path.parent} to start fresh"
         )
-    return int(ckpt.get("epoch", 0))
+    return int(ckpt.get("epoch", 0)), ckpt.get("train_config", {})
 
 
 def init_from(model: VMDNN, path: Path) -> str:
@@ -244,7 +250,7 @@ def prepare_training(
     if scale_chance is not None and scale_chance < 1 and cfg.scale <= 0:
         raise VMDNNError(f"--scale-chance {scale_chance:g}: the screen is not scaled (give --scale above 0)")
     out = Path(out) if out is not None else RUNS / condition
-    start = checkpoint_epoch(out / CHECKPOINT, model_cfg)
+    start, trained_with = resume_point(out / CHECKPOINT, model_cfg)
 
     seed_everything(seed)  # once: the initial weights below, the trial order via cfg.seed
     model = VMDNN(model_cfg)
@@ -351,7 +357,7 @@ def prepare_training(
     changed = ""
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
-        changed = changed_settings(load_checkpoint(out / CHECKPOINT).get("train_config", {}), cfg)
+        changed = changed_settings(trained_with, cfg)
         if changed:
             notes.append(f"note: its epochs so far were trained with {changed}; the rest use the settings above")
         init_desc = recorded_init(out) or f"resumed (epoch {start})"  # runs from before config.json kept it
