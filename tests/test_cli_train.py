@@ -201,7 +201,8 @@ def test_rehearsal_and_jitter(tr):
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "donors": "none",
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0,
+        "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -415,6 +416,19 @@ def test_rehearse_draw(tr):
     for args, message in ((("--rehearse", "none", "--rehearse-draw", "2"), "no trials are rehearsed"),
                           (("--rehearse-draw", "-1"), "rehearse_draw must be >= 0")):  # fmt: skip
         r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", *args)
+        assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
+
+
+def test_decoupled_decay(tr):
+    """--decoupled-decay D trains with AdamW's decay, says so, records it; refused without Adam."""
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--decoupled-decay", "0.05")
+    assert r.exit_code == 0, r.output
+    assert "decoupled weight decay 0.05" in r.output, r.output
+    assert train_run.recipe_of(tr / "runs" / "cnn-fast")["decoupled_decay"] == 0.05
+    for args, message in ((("--recipe", "paper"), "decoupled_decay needs the 'adam' optimizer"),
+                          ((), "decoupled_decay must be in 0..1")):  # fmt: skip
+        bad = "1.5" if not args else "0.03"
+        r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--decoupled-decay", bad, *args)
         assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
 
 

@@ -15,6 +15,7 @@ from vmdnn_cli.training import (
     WeightAverage,
     load_checkpoint,
     load_model,
+    make_optimizer,
     param_groups,
     pretrain_vision,
     train,
@@ -80,6 +81,53 @@ def test_weight_decay_spares_biases(tmp_path):
     for n, p in m.named_parameters():
         factor = 1.0 if n.endswith("bias") else 1 - 0.01 * 0.0005
         torch.testing.assert_close(p.detach(), before[n] * factor)
+
+
+def test_decoupled_decay_shrinks_weights_by_lr_times_it_and_resumes_with_it(tmp_path):
+    m = model()
+    named = list(m.named_parameters())
+    with pytest.raises(VMDNNError, match="needs the 'adam' optimizer"):
+        TrainConfig(optimizer="sgd", decoupled_decay=0.03)
+    with pytest.raises(VMDNNError, match="decoupled_decay must be in 0..1"):
+        TrainConfig(decoupled_decay=-0.1)
+
+    def zero_grad_step(opt):  # one update on a loss with zero gradient
+        before = {n: p.detach().clone() for n, p in named}
+        opt.zero_grad()
+        (0.0 * sum(p.sum() for p in m.parameters())).backward()
+        opt.step()
+        return before
+
+    # decoupled: every kernel and weight shrinks by exactly lr * 0.03, biases stay
+    before = zero_grad_step(make_optimizer(named, TrainConfig(lr=2e-3, decoupled_decay=0.03)))
+    for n, p in named:
+        factor = 1.0 if n.endswith("bias") else 1 - 2e-3 * 0.03
+        torch.testing.assert_close(p.detach(), before[n] * factor)
+    # coupled (the default): Adam normalises the L2 term, so a weight moves by lr whatever its size
+    before = zero_grad_step(make_optimizer(named, TrainConfig(lr=2e-3)))
+    for n, p in named:
+        if not n.endswith("bias"):
+            big = before[n].abs() > 0.05  # where 0.0005 |w| is well above Adam's eps
+            moved = (before[n] - p.detach())[big]
+            torch.testing.assert_close(moved, 2e-3 * before[n].sign()[big], atol=1e-7, rtol=1e-3)
+
+    # a run trained coupled and resumed decoupled trains on decoupled (and back)
+    imgs, tgt = data()
+    train(model(), imgs, tgt, small(epochs=1), tmp_path)
+    seen = []
+    real_step = torch.optim.Adam.step
+
+    def spy(self, *a, **kw):
+        seen.append([(g["name"], g["weight_decay"], g["decoupled_weight_decay"]) for g in self.param_groups])
+        return real_step(self, *a, **kw)
+
+    torch.optim.Adam.step = spy
+    try:
+        train(model(), imgs, tgt, small(epochs=2, decoupled_decay=0.05), tmp_path)
+    finally:
+        torch.optim.Adam.step = real_step
+    assert seen and all(g == [("kernels_and_weights", 0.05, True), ("biases", 0.0, False)] for g in seen)
+    assert load_checkpoint(tmp_path / "model.pt")["train_config"]["decoupled_decay"] == 0.05
 
 
 def test_checkpoint_round_trip_and_resume(tmp_path):

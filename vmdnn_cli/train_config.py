@@ -45,6 +45,14 @@ class TrainConfig:
     """Trials per update; the paper updates after every trial (§III-F), i.e. 1."""
     weight_decay: float = 0.0005
     """L2 rate on kernels and weights, not biases (eq. 6-8)."""
+    decoupled_decay: float = 0.0
+    """With 'adam': decoupled weight decay (AdamW, Loshchilov & Hutter 2019) on kernels and weights
+    in place of the L2 gradient term above: every update shrinks them by lr x decoupled_decay. The
+    paper's per-trial SGD shrinks them by eta x 0.0005 = 5e-6 a trial (1e-3 an epoch of 200
+    trials); Adam divides the L2 term by the gradient's running RMS like the rest of the gradient,
+    which leaves it far weaker than that (docs/training.md measures how much); 0.03 gives about the
+    paper's shrink per epoch under the default's cosine learning rate (not in the paper; an
+    experiment, 0: off)."""
     grad_clip: float = 0.0
     """Clip the gradient's global norm to this (0: off, as in the paper)."""
     checkpoint_every: int = 50
@@ -151,6 +159,10 @@ class TrainConfig:
                 raise VMDNNError(f"train config: {name} must be in 0..0.5, got {getattr(self, name)}")
         if self.weight_decay < 0 or self.grad_clip < 0 or self.num_threads < 0:
             raise VMDNNError("train config: weight_decay, grad_clip and num_threads must be >= 0")
+        if not 0 <= self.decoupled_decay < 1:
+            raise VMDNNError(f"train config: decoupled_decay must be in 0..1 (below 1), got {self.decoupled_decay}")
+        if self.decoupled_decay > 0 and self.optimizer != "adam":
+            raise VMDNNError("train config: decoupled_decay needs the 'adam' optimizer")
         if self.rehearse_draw < 0:
             raise VMDNNError(f"train config: rehearse_draw must be >= 0, got {self.rehearse_draw}")
 

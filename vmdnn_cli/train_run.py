@@ -214,6 +214,7 @@ def prepare_training(
     warp: float | None = None,
     tilted_repeat: int | None = None,
     rehearse_draw: int | None = None,
+    decoupled_decay: float | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -243,7 +244,8 @@ def prepare_training(
                      ("freeze_vision", freeze_vision), ("swap", swap), ("stretch", stretch), ("scale", scale),
                      ("scale_chance", scale_chance),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp),
-                     ("tilted_repeat", tilted_repeat), ("rehearse_draw", rehearse_draw))
+                     ("tilted_repeat", tilted_repeat), ("rehearse_draw", rehearse_draw),
+                     ("decoupled_decay", decoupled_decay))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -294,6 +296,9 @@ def prepare_training(
                      f"{1 / (1 + cfg.warp):.2f}..{1 + cfg.warp:.2f}")  # fmt: skip
     if cfg.pfc_noise > 0:
         notes.append(f"PFC noise {cfg.pfc_noise:g}: PFC's state kicked by Gaussian noise at every training step")
+    if cfg.decoupled_decay > 0:
+        notes.append(f"decoupled weight decay {cfg.decoupled_decay:g}: kernels and weights shrunk by lr x "
+                     f"{cfg.decoupled_decay:g} an update (AdamW), in place of the L2 gradient term")  # fmt: skip
     if cfg.ema > 0:
         notes.append(f"weight average: model.pt holds the weights' moving average (decay {cfg.ema:g} an update)")
     screens = None
@@ -566,6 +571,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["warp"] = train_cfg.get("warp", 0.0)
     options["tilted_repeat"] = train_cfg.get("tilted_repeat", 1)
     options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
+    options["decoupled_decay"] = train_cfg.get("decoupled_decay", 0.0)
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"

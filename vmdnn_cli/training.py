@@ -70,10 +70,21 @@ def param_groups(params: list[tuple[str, nn.Parameter]], weight_decay: float) ->
     ]
 
 
+def set_decay(groups: list[dict], cfg: TrainConfig) -> None:
+    """cfg's decay on the kernels-and-weights group: the L2 gradient term (eq. 6-7), or with
+    cfg.decoupled_decay AdamW's shrink by lr x decoupled_decay an update; none on biases (eq. 8)."""
+    for group in groups:
+        decay = group["name"] == "kernels_and_weights"
+        group["weight_decay"] = (cfg.decoupled_decay or cfg.weight_decay) if decay else 0.0
+        if cfg.optimizer == "adam":
+            group["decoupled_weight_decay"] = decay and cfg.decoupled_decay > 0
+
+
 def make_optimizer(params: list[tuple[str, nn.Parameter]], cfg: TrainConfig) -> torch.optim.Optimizer:
     groups = param_groups(params, cfg.weight_decay)
     if cfg.optimizer == "sgd":  # eq. 6-8: w <- w - eta (dE/dw + 0.0005 w)
         return torch.optim.SGD(groups, lr=cfg.lr)
+    set_decay(groups, cfg)
     return torch.optim.Adam(groups, lr=cfg.lr)
 
 
@@ -348,8 +359,7 @@ def _fit(
                 f"{ckpt_path}: written with other trained parameters than this recipe's "
                 "(--gesture-loss on / off); use another --out"
             ) from None
-        for group in optimizer.param_groups:  # this run's decay wins over the stored one
-            group["weight_decay"] = cfg.weight_decay if group["name"] == "kernels_and_weights" else 0.0
+        set_decay(optimizer.param_groups, cfg)  # this run's decay wins over the stored one
         start = resumed_from = int(ckpt["epoch"])
     elif log_path.exists():
         log_path.unlink()  # a fresh run starts a fresh log

@@ -200,6 +200,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        decoupled_decay: Annotated[
+            float | None,
+            typer.Option(
+                help="Decoupled weight decay (AdamW) on kernels and weights in place of the L2 gradient "
+                "term: each update shrinks them by lr x D (e.g. 0.03; default: the recipe's, 0 = off).",
+                show_default=False,
+            ),
+        ] = None,
         pfc_noise: Annotated[
             float | None,
             typer.Option(
@@ -270,6 +278,7 @@ def register(app: typer.Typer) -> None:
                 ema=ema,
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
+                decoupled_decay=decoupled_decay,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
                 donors=donors,
