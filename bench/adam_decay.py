@@ -7,7 +7,8 @@ each kernel and weight shrinks by eta x 0.0005 = 5e-6 a trial, 1e-3 an epoch of 
 default recipe adds the same 0.0005 w to the gradient but Adam divides each parameter's gradient
 by its running RMS, sqrt(v); the L2 part then moves w by about lr x 0.0005 / sqrt(v) of itself an
 update. This reads v from a checkpoint's optimizer state (the last update's) and prints, over the
-kernels and weights, that effective decay per unit of learning rate (0.0005 / sqrt(v), quantiles),
+kernels and weights, that effective decay per unit of learning rate (0.0005 / sqrt(v), quantiles;
+for a run trained with `--decoupled-decay D`, D itself),
 the shrink an epoch it gives at the checkpoint's learning rate and updates an epoch, and the
 decoupled decay (`vmdnn train --decoupled-decay D`) that would shrink as much as the paper an epoch.
 """
@@ -39,13 +40,16 @@ def decay_of(run: Path, updates: int = 30) -> dict:
         step = float(state["step"])
         rms.append((state["exp_avg_sq"] / (1 - beta2**step)).sqrt().flatten() + eps)
     rms = torch.cat(rms)
-    per_lr = cfg.get("weight_decay", 0.0005) / rms  # shrink of w per update, per unit of lr
+    decoupled = cfg.get("decoupled_decay", 0.0)
+    # shrink of w per update, per unit of lr: AdamW's D exactly, or the L2 term through Adam's RMS
+    per_lr = torch.full_like(rms, decoupled) if decoupled > 0 else cfg.get("weight_decay", 0.0005) / rms
     q = torch.quantile(per_lr.double(), torch.tensor([0.1, 0.5, 0.9], dtype=torch.float64)).tolist()
     return {
         "run": str(run),
         "epoch": ckpt["epoch"],
         "lr": lr,
-        "coupled_decay_per_lr": {"p10": q[0], "median": q[1], "p90": q[2]},
+        "decoupled": decoupled > 0,
+        "decay_per_lr": {"p10": q[0], "median": q[1], "p90": q[2]},
         "shrink_per_epoch_median": lr * q[1] * updates,
         "paper_shrink_per_epoch": PAPER_SHRINK_PER_EPOCH,
         "decoupled_for_paper_at_this_lr": PAPER_SHRINK_PER_EPOCH / (lr * updates),
@@ -60,9 +64,10 @@ def main() -> None:
     args = ap.parse_args()
     for run in args.runs:
         d = decay_of(run, args.updates)
-        c = d["coupled_decay_per_lr"]
+        c = d["decay_per_lr"]
+        how = f"decoupled decay {c['median']:g}" if d["decoupled"] else "coupled L2 under Adam"
         print(
-            f"{run} (epoch {d['epoch']}, lr {d['lr']:.2e}): coupled L2 under Adam shrinks w by lr x "
+            f"{run} (epoch {d['epoch']}, lr {d['lr']:.2e}): {how} shrinks w by lr x "
             f"{c['median']:.2e} an update (p10 {c['p10']:.2e}, p90 {c['p90']:.2e}), "
             f"{d['shrink_per_epoch_median']:.1e} an epoch at {args.updates} updates; the paper's SGD "
             f"{PAPER_SHRINK_PER_EPOCH:.0e} ({PAPER_SHRINK_PER_EPOCH / d['shrink_per_epoch_median']:.0f}x); "
