@@ -51,6 +51,20 @@ def test_quick_plan_and_bad_input():
         assert len(result.output.strip().splitlines()) == 1, bad
 
 
+def test_plan_key_follows_the_recipe_but_not_settings_added_off(monkeypatch):
+    """A setting added later (decoupled_decay) leaves the key of a reproduction written before it
+    as it was while off, and changes it when the default turns it on."""
+    import dataclasses
+
+    from vmdnn_cli import reproduce as rep
+
+    key = FULL.key()
+    assert "decoupled_decay" not in key["train_recipe"] and key["train_recipe"]["scale"] == 0.12
+    on = dataclasses.replace(rep.TRAIN_CONFIGS["default"], decoupled_decay=0.03)
+    monkeypatch.setitem(rep.TRAIN_CONFIGS, "default", on)
+    assert FULL.key()["train_recipe"]["decoupled_decay"] == 0.03 and FULL.key() != key
+
+
 def test_reproduce_runs_every_stage_then_resumes(tmp_path):
     plan = get_plan("quick", data=tmp_path / "data", runs=tmp_path / "runs", results=tmp_path / "page" / "results.md")
     from dataclasses import replace

@@ -73,9 +73,15 @@ class ReproducePlan:
         for k in ("name", "workers", "results"):
             d.pop(k)
         # the training recipe the stages run with, so a changed default does not pass for done
-        d["train_recipe"] = {k: v for k, v in TRAIN_CONFIGS["default"].to_dict().items() if k not in RESUME_FREE}
+        recipe = TRAIN_CONFIGS["default"].to_dict()
+        d["train_recipe"] = {k: v for k, v in recipe.items()
+                             if k not in RESUME_FREE and not (k in LATER_OFF and v == LATER_OFF[k])}  # fmt: skip
         return json.loads(json.dumps(d, default=str))
 
+
+# training settings added after the plan key held the recipe: off, they leave the key as it was, so
+# a reproduction written before them still passes for done
+LATER_OFF = {"decoupled_decay": 0.0}
 
 FULL = ReproducePlan(name="full")
 QUICK = ReproducePlan(
