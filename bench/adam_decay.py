@@ -8,8 +8,7 @@ default recipe adds the same 0.0005 w to the gradient but Adam divides each para
 by its running RMS, sqrt(v); the L2 part then moves w by about lr x 0.0005 / sqrt(v) of itself an
 update. This reads v from a checkpoint's optimizer state (the last update's) and prints, over the
 kernels and weights, that effective decay per unit of learning rate (0.0005 / sqrt(v), quantiles;
-for a run trained with `--decoupled-decay D`, D itself),
-the shrink an epoch it gives at the checkpoint's learning rate and updates an epoch, and the
+for a run trained with `--decoupled-decay D`, D itself), the shrink an epoch it gives at the checkpoint's learning rate and updates an epoch, and the
 decoupled decay (`vmdnn train --decoupled-decay D`) that would shrink as much as the paper an epoch.
 """
 
@@ -45,15 +44,12 @@ def decay_of(run: Path, updates: int = 30) -> dict:
     per_lr = torch.full_like(rms, decoupled) if decoupled > 0 else cfg.get("weight_decay", 0.0005) / rms
     q = torch.quantile(per_lr.double(), torch.tensor([0.1, 0.5, 0.9], dtype=torch.float64)).tolist()
     return {
-        "run": str(run),
         "epoch": ckpt["epoch"],
         "lr": lr,
         "decoupled": decoupled > 0,
         "decay_per_lr": {"p10": q[0], "median": q[1], "p90": q[2]},
         "shrink_per_epoch_median": lr * q[1] * updates,
-        "paper_shrink_per_epoch": PAPER_SHRINK_PER_EPOCH,
         "decoupled_for_paper_at_this_lr": PAPER_SHRINK_PER_EPOCH / (lr * updates),
-        "updates_per_epoch": updates,
     }
 
 

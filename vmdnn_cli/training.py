@@ -82,9 +82,9 @@ def set_decay(groups: list[dict], cfg: TrainConfig) -> None:
 
 def make_optimizer(params: list[tuple[str, nn.Parameter]], cfg: TrainConfig) -> torch.optim.Optimizer:
     groups = param_groups(params, cfg.weight_decay)
+    set_decay(groups, cfg)
     if cfg.optimizer == "sgd":  # eq. 6-8: w <- w - eta (dE/dw + 0.0005 w)
         return torch.optim.SGD(groups, lr=cfg.lr)
-    set_decay(groups, cfg)
     return torch.optim.Adam(groups, lr=cfg.lr)
 
 
