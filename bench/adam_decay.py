@@ -8,8 +8,9 @@ default recipe adds the same 0.0005 w to the gradient but Adam divides each para
 by its running RMS, sqrt(v); the L2 part then moves w by about lr x 0.0005 / sqrt(v) of itself an
 update. This reads v from a checkpoint's optimizer state (the last update's) and prints, over the
 kernels and weights, that effective decay per unit of learning rate (0.0005 / sqrt(v), quantiles;
-for a run trained with `--decoupled-decay D`, D itself), the shrink an epoch it gives at the checkpoint's learning rate and updates an epoch, and the
-decoupled decay (`vmdnn train --decoupled-decay D`) that would shrink as much as the paper an epoch.
+for a run trained with `--decoupled-decay D`, D itself), the shrink an epoch it gives at the
+checkpoint's learning rate and updates an epoch, and the decoupled decay (`vmdnn train
+--decoupled-decay D`) that would shrink as much as the paper an epoch.
 """
 
 from __future__ import annotations
