@@ -21,6 +21,11 @@ from pathlib import Path
 KNOCKED = "knocked the target over"
 
 
+def _miss(trial: dict) -> bool:
+    """A failure at the right box (not a confusion)."""
+    return not trial["success"] and not trial["confusion"]
+
+
 def paired(per_trial: list[dict]) -> dict[str, int]:
     """The counts of one run; raises KeyError where eval.json lacks TR's or SUB's trial of an index."""
     by = {(t["split"], t["index"]): t for t in per_trial if t["split"] in ("tr", "sub")}
@@ -32,14 +37,12 @@ def paired(per_trial: list[dict]) -> dict[str, int]:
     out["trials"] = len(indices)
     for i in indices:
         tr, sub = by[("tr", i)], by[("sub", i)]
-        miss = {}
         for name, t in (("tr", tr), ("sub", sub)):
-            miss[name] = not t["success"] and not t["confusion"]
             if not t["success"]:
                 out[f"{name}_{'confusion' if t['confusion'] else 'miss'}"] += 1
             out[f"{name}_knocked"] += t["reason"] == KNOCKED
-        out["sub_miss_where_tr_ok"] += miss["sub"] and tr["success"]
-        out["tr_miss_where_sub_ok"] += miss["tr"] and sub["success"]
+        out["sub_miss_where_tr_ok"] += _miss(sub) and tr["success"]
+        out["tr_miss_where_sub_ok"] += _miss(tr) and sub["success"]
     return out
 
 
