@@ -49,12 +49,13 @@ def test_train_writes_its_files_and_resumes(tr):
     assert json.loads((out / "config.json").read_text())["train"]["batch_size"] == 2
     assert log_epochs(out) == [1, 2]
 
-    r = vmdnn("train", "--condition", "mstnn-slow", "--epochs", "3", "--batch-size", "2")
+    r = vmdnn("train", "--condition", "mstnn-slow", "--epochs", "3", "--batch-size", "2", "--threads", "1")
     assert r.exit_code == 0, r.output
+    assert json.loads((out / "config.json").read_text())["train"]["num_threads"] == 1
     assert "resuming" in r.output and "resumed from epoch 2" in r.output
     assert log_epochs(out) == [1, 2, 3] and load_checkpoint(out / "model.pt")["epoch"] == 3
     assert json.loads((out / "fit.json").read_text())["init"] == "scratch"  # kept across the resume
-    assert "were trained with" not in r.output  # the same settings: nothing to say
+    assert "were trained with" not in r.output  # the same settings (threads may change): nothing to say
     r = vmdnn("train", "--condition", "mstnn-slow", "--epochs", "4", "--batch-size", "2", "--jitter", "0.5")
     assert r.exit_code == 0, r.output
     assert "note: its epochs so far were trained with jitter 1 (now 0.5); the rest use the settings above" in r.output
@@ -154,6 +155,7 @@ BAD = {
     "epochs 0": (["-c", "cnn-fast", "--epochs", "0"], "--epochs must be > 0, got 0"),
     "epochs negative": (["-c", "cnn-fast", "--epochs", "-3"], "--epochs must be > 0, got -3"),
     "unknown recipe": (["-c", "cnn-fast", "--recipe", "fast"], "unknown training recipe 'fast'"),
+    "threads 0": (["-c", "cnn-fast", "--threads", "0"], "--threads must be 1 to 16, got 0"),
     "corrupt mcap": (["-c", "cnn-fast", "--data", "broken"], "trial_0009.mcap: not an MCAP file"),
     "wrong-shape init": (["-c", "mstnn-slow", "--init", "{small}"], "pfc_rec.weight has shape (20, 30), this model needs (20, 50)"),
     "init not a checkpoint": (["-c", "cnn-fast", "--init", "data/tr/trial_0000.mcap"], "not a readable checkpoint"),

@@ -250,7 +250,17 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        threads: Annotated[
+            int | None,
+            typer.Option(
+                help="torch CPU threads, 1 to 16 (default: half the cores, 1 to 4, for a job beside "
+                "another; a run alone on 2 cores: 2). A resumed run may change it.",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
+        if threads is not None and not 1 <= threads <= 16:
+            fail(f"--threads must be 1 to 16, got {threads}")
         for option, value in (("--epochs", epochs), ("--batch-size", batch_size), ("--lr", lr),
                               ("--attend-weight", attend_weight)):
             check_positive(option, value)
@@ -283,6 +293,7 @@ def register(app: typer.Typer) -> None:
                 freeze_vision=freeze_vision,
                 donors=donors,
                 warp=warp,
+                threads=threads,
             )
             for note in job.notes:
                 say(note)
