@@ -215,7 +215,7 @@ def prepare_training(
     tilted_repeat: int | None = None,
     rehearse_draw: int | None = None,
     decoupled_decay: float | None = None,
-    threads: int | None = None,
+    num_threads: int | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -237,7 +237,7 @@ def prepare_training(
     `init`: a checkpoint (model.pt, or a vision.pt for the vision pathway only); None picks
     `<pretrain_runs>/<condition>/model.pt` if it exists, else trains from scratch; "none" forces scratch.
 
-    `threads`: torch CPU threads (TrainConfig.num_threads; None or 0: half the cores, see
+    `num_threads`: torch CPU threads (TrainConfig.num_threads; None or 0: half the cores, see
     training.set_threads); a resumed run may change it.
     """
     model_cfg = get_condition(condition)
@@ -249,7 +249,7 @@ def prepare_training(
                      ("scale_chance", scale_chance),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp),
                      ("tilted_repeat", tilted_repeat), ("rehearse_draw", rehearse_draw),
-                     ("decoupled_decay", decoupled_decay), ("num_threads", threads))
+                     ("decoupled_decay", decoupled_decay), ("num_threads", num_threads))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)

@@ -293,7 +293,7 @@ def register(app: typer.Typer) -> None:
                 freeze_vision=freeze_vision,
                 donors=donors,
                 warp=warp,
-                threads=threads,
+                num_threads=threads,
             )
             for note in job.notes:
                 say(note)
