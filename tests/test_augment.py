@@ -6,7 +6,16 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vmdnn_cli.augment import GESTURE_STEPS, MAX_DELAY, ScreenDonors, jitter, screen_mask, time_indices
+from vmdnn_cli.augment import (
+    BLIND_FROM,
+    GESTURE_STEPS,
+    MAX_DELAY,
+    ScreenDonors,
+    blind,
+    jitter,
+    screen_mask,
+    time_indices,
+)
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.train_config import TrainConfig
 from vmdnn_cli.training import to_float_images
@@ -166,3 +175,22 @@ def test_scale_chance_scales_only_some_rows_and_keeps_the_stream():
     assert donors.scale(x, rows, 0.3, torch.Generator().manual_seed(5), chance=0.0) is x
     with pytest.raises(VMDNNError, match="scale_chance must be in 0..1"):
         TrainConfig(scale_chance=1.5)
+
+
+def test_blind_blanks_a_share_of_trials_from_an_onset_in_range_to_the_end():
+    """blind: each trial blanked (zeros) with the chance from a 1-based step in BLIND_FROM on, the
+    steps before it untouched; chance 0 changes nothing; a bad chance is refused by the config."""
+    x = torch.rand(400, 120, 1, 2, 3) + 0.5  # no zeros anywhere
+    out = blind(x.clone(), 0.3, torch.Generator().manual_seed(0))
+    dark = (out == 0).flatten(2).all(dim=2)  # (B, T): the frames blanked
+    hit = dark.any(dim=1)
+    assert 0.2 < hit.float().mean() < 0.4
+    onset = dark.float().argmax(dim=1)[hit] + 1  # 1-based first blank step of each blanked trial
+    assert onset.min() == BLIND_FROM[0] and onset.max() == BLIND_FROM[1]  # both ends drawn
+    for b in torch.nonzero(hit).flatten()[:20]:
+        first = int(dark[b].float().argmax())
+        assert dark[b, first:].all() and torch.equal(out[b, :first], x[b, :first])
+    assert torch.equal(out[~hit], x[~hit])
+    assert torch.equal(blind(x.clone(), 0.0, torch.Generator().manual_seed(0)), x)
+    with pytest.raises(VMDNNError, match="blind must be in 0..1"):
+        TrainConfig(blind=1.5)

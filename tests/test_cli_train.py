@@ -203,7 +203,7 @@ def test_rehearsal_and_jitter(tr):
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0,
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0, "blind": 0.0,
         "donors": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
@@ -239,10 +239,13 @@ def test_weight_average_option(tr):
         ("cnn-fast", "--warp", 0.3, "warp",
          "time warp 0.3: each drawn trial's gesture phase bent in time by an exponent in 0.77..1.30", "2",
          "warp must be in 0..1"),
+        ("mstnn-slow", "--blind", 0.3, "blind",
+         "blind 0.3: a drawn trial's input blanked with that chance from a step in 61..100 to its end", "1.5",
+         "blind must be in 0..1"),
     ],
 )  # fmt: skip
 def test_recipe_option_is_noted_recorded_and_kept(tr, condition, option, value, key, note, bad, message):
-    """--pfc-noise, --warp: noted, recorded in config.json and kept by DAgger rounds; a bad value is one line."""
+    """--pfc-noise, --warp, --blind: noted, recorded in config.json and kept by DAgger rounds; a bad value is one line."""
     r = vmdnn("train", "-c", condition, *TINY, option, str(value), "--rehearse", "none")
     assert r.exit_code == 0 and note in r.output, r.output
     out = tr / "runs" / condition

@@ -19,6 +19,9 @@ trials can otherwise key its arm plan to which clip played with which layout (do
 `ScreenDonors.stretch` (TrainConfig.stretch) scales the screen's picture about the figure's base,
 width and height apart: people differ in build (the novel subject is shorter and broader).
 `ScreenDonors.scale` (TrainConfig.scale) scales it with one factor, proportions kept: people differ in height.
+`blind` (TrainConfig.blind, off by default) blanks a drawn trial's input from a step of the
+observation or the reach (61-100) to its end, as `vmdnn occlude` does: in the tutor's images the arm
+in view is always on its way to the right place, a cue no rollout gives.
 
 Every draw is seeded by the caller's generator, so an epoch is reproducible.
 
@@ -76,6 +79,20 @@ def jitter(images: torch.Tensor, strength: float, g: torch.Generator, warp: floa
     offset = (128.0 * (1.0 - contrast) + brightness) / 127.5 - 1.0
     x.mul_((contrast / 127.5).view(B, 1, 1, 1)).add_(offset.view(B, 1, 1, 1))
     return x.clamp_(-1.0, 1.0).unsqueeze(2)
+
+
+BLIND_FROM = (61, 100)  # 1-based steps: from the target's observation to the grasp (timeline.PHASES)
+
+
+def blind(x: torch.Tensor, chance: float, g: torch.Generator, onsets: tuple[int, int] = BLIND_FROM) -> torch.Tensor:
+    """The model's input (B, T, 1, H, W), each trial blanked with `chance` from a 1-based step drawn
+    uniformly in `onsets` (both ends included) to its end: zeros, what an occluded rollout sees."""
+    B, T = x.shape[:2]
+    hit = torch.rand(B, generator=g) < chance
+    start = torch.randint(onsets[0] - 1, onsets[1], (B,), generator=g)  # 0-based first blank step
+    dark = hit[:, None] & (torch.arange(T)[None, :] >= start[:, None])  # (B, T)
+    x[dark] = 0.0
+    return x
 
 
 # ---- another subject on the screen ----------------------------------------------------------------

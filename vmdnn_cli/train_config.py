@@ -124,6 +124,11 @@ class TrainConfig:
     the per-step kicks add up to a slowly drifting offset of about pfc_noise * sqrt(tau / 2) per unit,
     so the motor layers learn to reach from a PFC state a little off the trained ones, as a novel
     subject's gesture leaves it (not in the paper, see docs/training.md; 0: off)."""
+    blind: float = 0.0
+    """Chance (0..1) that a drawn trial's network input is blanked (zeros, as `vmdnn occlude` does)
+    from a step drawn uniformly in `BLIND_FROM` to the trial's end, the teaching signal kept: the
+    reach learnt from what the network held before, not from the tutor's arm in view, which closed
+    loop never shows it (`augment.blind`; not in the paper, see docs/training.md; 0: off)."""
     seed: int = 0
     """Seed of the order in which trials are drawn (the caller seeds the model's initialisation)."""
     num_threads: int = 0
@@ -145,7 +150,7 @@ class TrainConfig:
             raise VMDNNError(f"train config: lr must be > 0, got {self.lr}")
         if not self.attend_weight > 0:
             raise VMDNNError(f"train config: attend_weight must be > 0, got {self.attend_weight}")
-        for name in ("augment", "jitter", "swap", "warp", "scale_chance"):
+        for name in ("augment", "jitter", "swap", "warp", "scale_chance", "blind"):
             if not 0 <= getattr(self, name) <= 1:
                 raise VMDNNError(f"train config: {name} must be in 0..1, got {getattr(self, name)}")
         if self.gesture_loss < 0:

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from vmdnn_cli import robot
-from vmdnn_cli.augment import ScreenDonors
+from vmdnn_cli.augment import BLIND_FROM, ScreenDonors
 from vmdnn_cli.channels import CHANNELS, FOVEATION, GRASP, N_JOINTS
 from vmdnn_cli.dataset import TrialSet, collected_hand, load_trials
 from vmdnn_cli.encoding import decode
@@ -215,6 +215,7 @@ def prepare_training(
     tilted_repeat: int | None = None,
     rehearse_draw: int | None = None,
     decoupled_decay: float | None = None,
+    blind: float | None = None,
     num_threads: int | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
@@ -249,7 +250,7 @@ def prepare_training(
                      ("scale_chance", scale_chance),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp),
                      ("tilted_repeat", tilted_repeat), ("rehearse_draw", rehearse_draw),
-                     ("decoupled_decay", decoupled_decay), ("num_threads", num_threads))
+                     ("decoupled_decay", decoupled_decay), ("blind", blind), ("num_threads", num_threads))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -303,6 +304,9 @@ def prepare_training(
     if cfg.decoupled_decay > 0:
         notes.append(f"decoupled weight decay {cfg.decoupled_decay:g}: kernels and weights shrunk by lr x "
                      f"{cfg.decoupled_decay:g} an update (AdamW), in place of the L2 gradient term")  # fmt: skip
+    if cfg.blind > 0:
+        notes.append(f"blind {cfg.blind:g}: a drawn trial's input blanked with that chance from a step in "
+                     f"{BLIND_FROM[0]}..{BLIND_FROM[1]} to its end")  # fmt: skip
     if cfg.ema > 0:
         notes.append(f"weight average: model.pt holds the weights' moving average (decay {cfg.ema:g} an update)")
     screens = None
@@ -576,6 +580,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["tilted_repeat"] = train_cfg.get("tilted_repeat", 1)
     options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
     options["decoupled_decay"] = train_cfg.get("decoupled_decay", 0.0)
+    options["blind"] = train_cfg.get("blind", 0.0)
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"

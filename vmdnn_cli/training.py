@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vmdnn_cli.augment import ScreenDonors, jitter
+from vmdnn_cli.augment import ScreenDonors, blind, jitter
 from vmdnn_cli.channels import ARM_JOINTS, FOVEATION, GRASP, N_CHANNELS, N_JOINTS
 from vmdnn_cli.encoding import N_REFS, decode, encode
 from vmdnn_cli.errors import VMDNNError
@@ -513,7 +513,10 @@ def train(
             raw = screens.stretch(raw, idx, cfg.stretch, g)
         if screens is not None and cfg.scale > 0:
             raw = screens.scale(raw, idx, cfg.scale, g, cfg.scale_chance)
-        x = jitter(raw, cfg.jitter, g, cfg.warp).to(device)  # (B, T, 1, H, W)
+        x = jitter(raw, cfg.jitter, g, cfg.warp)  # (B, T, 1, H, W)
+        if cfg.blind > 0:  # the input blanked from a step of the reach on (TrainConfig.blind)
+            x = blind(x, cfg.blind, g)
+        x = x.to(device)
         y = targets[idx].to(device)  # (B, T, 11, 10)
         noise = None
         if cfg.pfc_noise > 0:  # PFC's state kicked each step (TrainConfig.pfc_noise)

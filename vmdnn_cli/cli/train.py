@@ -208,6 +208,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        blind: Annotated[
+            float | None,
+            typer.Option(
+                help="Chance 0..1 that a drawn trial's input is blanked (zeros, as `vmdnn occlude` does) from "
+                "a step in 61..100 to its end, the teaching kept (default: the recipe's, 0 = off).",
+                show_default=False,
+            ),
+        ] = None,
         pfc_noise: Annotated[
             float | None,
             typer.Option(
@@ -289,6 +297,7 @@ def register(app: typer.Typer) -> None:
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
                 decoupled_decay=decoupled_decay,
+                blind=blind,
                 rehearse=rehearse,
                 freeze_vision=freeze_vision,
                 donors=donors,
