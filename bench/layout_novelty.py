@@ -1,6 +1,7 @@
 """Diagnostic: does success at new placements fall with how far a layout lies from the training ones?
 
     python bench/layout_novelty.py runs/h2-mstnn-slow runs/h2s1-mstnn-slow ... [--edges 2 3] [--out FILE.md]
+                                   [--also obj:100:200]
 
 OBJ and OBJ×SUB draw both objects' positions and yaws at random (DESIGN.md, splits); TR uses 5 pair
 locations × 2 assignments. For each OBJ / OBJ×SUB trial in a run's `eval.json` (`vmdnn eval`) this
@@ -9,8 +10,10 @@ objects' centre distances (cm), minimised over TR's layouts and both ways of mat
 objects (the network sees both; which one is the target is the gesture's business), and also the
 target's distance to the nearest TR object position. Trials are binned by the layout distance at
 `--edges` (cm) and the success % of each bin is printed per run and pooled over runs, with the
-failures' reasons. Writes `--out` (Markdown) and `--json` if given. Reads only eval.json files and
-the split generator: no rollouts, a second or two.
+failures' reasons. `--also SPLIT:SEED:N` counts that split's N configurations of seed SEED as
+trained layouts too (a run trained on TR and more layouts, docs/training.md: `--also obj:100:200`).
+Writes `--out` (Markdown) and `--json` if given. Reads only eval.json files and the split generator:
+no rollouts, a second or two.
 """
 
 from __future__ import annotations
@@ -21,6 +24,9 @@ import json
 import math
 import sys
 from pathlib import Path
+
+from vmdnn_cli.errors import VMDNNError
+from vmdnn_cli.splits import make_split
 
 SPLITS = ("obj", "objxsub")
 
@@ -35,8 +41,6 @@ def _d(a: tuple[float, float], b: tuple[float, float]) -> float:
 
 def tr_layouts(seed: int) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """The distinct TR layouts (first object's, second object's centre) of split seed `seed`."""
-    from vmdnn_cli.splits import make_split
-
     return sorted({tuple((o.x, o.y) for o in s.objects) for s in make_split("tr", seed)})
 
 
@@ -63,7 +67,16 @@ def main() -> None:
     ap.add_argument("--edges", nargs="+", type=float, default=[2.0, 3.0], help="bin edges of the layout distance, cm")
     ap.add_argument("--out", type=Path, help="write the Markdown table here")
     ap.add_argument("--json", type=Path, help="write the numbers here")
+    ap.add_argument("--also", action="append", default=[], metavar="SPLIT:SEED:N",
+                    help="more trained layouts: that split's N configurations of seed SEED (repeatable)")
     args = ap.parse_args()
+    extra = []
+    for item in args.also:
+        try:
+            split, seed, n = item.split(":")
+            extra += sorted({tuple((o.x, o.y) for o in s.objects) for s in make_split(split, int(seed), int(n))})
+        except (ValueError, VMDNNError) as e:  # a bad triple or split: one line
+            sys.exit(f"error: --also {item}: {e}")
     edges = sorted(args.edges)
     if not edges or edges[0] <= 0:
         sys.exit("error: --edges must be positive distances in cm")
@@ -78,7 +91,7 @@ def main() -> None:
             sys.exit(f"error: {path}: {e}")
         seed = int(ev.get("seed", 0))
         if seed not in layouts_of:
-            layouts = tr_layouts(seed)
+            layouts = tr_layouts(seed) + extra
             layouts_of[seed] = layouts, {p for pair in layouts for p in pair}
         layouts, positions = layouts_of[seed]
         per_run = {}
@@ -105,7 +118,8 @@ def main() -> None:
             }
         result[str(run)] = per_run
     bins_at = ", ".join(f"{e:g}" for e in edges)
-    lines = [f"layout distance to the nearest TR layout, bins at {bins_at} cm: success % (trials)", ""]
+    trained = "TR layout" + (f" (and {', '.join(args.also)})" if args.also else "")
+    lines = [f"layout distance to the nearest {trained}, bins at {bins_at} cm: success % (trials)", ""]
     head = [bin_label(edges, k) for k in range(len(edges) + 1)]
     for split in SPLITS:
         lines += [f"**{split}**", "", "| run | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
