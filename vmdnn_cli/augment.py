@@ -81,7 +81,7 @@ def jitter(images: torch.Tensor, strength: float, g: torch.Generator, warp: floa
     return x.clamp_(-1.0, 1.0).unsqueeze(2)
 
 
-BLIND_FROM = (61, 100)  # 1-based steps: from the target's observation to the grasp (timeline.PHASES)
+BLIND_FROM = (PHASES["observe"][0], 100)  # 1-based onsets: from the target's observation (61) into the grasp
 
 
 def blind(x: torch.Tensor, chance: float, g: torch.Generator, onsets: tuple[int, int] = BLIND_FROM) -> torch.Tensor:

@@ -16,6 +16,7 @@ from typing import Annotated
 import typer
 from rich.progress import Progress
 
+from vmdnn_cli.augment import BLIND_FROM
 from vmdnn_cli.cli.common import console, fail, progress, user_errors
 from vmdnn_cli.model_config import CONDITIONS
 from vmdnn_cli.train_config import TRAIN_CONFIGS
@@ -212,7 +213,7 @@ def register(app: typer.Typer) -> None:
             float | None,
             typer.Option(
                 help="Chance 0..1 that a drawn trial's input is blanked (zeros, as `vmdnn occlude` does) from "
-                "a step in 61..100 to its end, the teaching kept (default: the recipe's, 0 = off).",
+                f"a step in {BLIND_FROM[0]}..{BLIND_FROM[1]} to its end, the teaching kept (default: the recipe's, 0 = off).",
                 show_default=False,
             ),
         ] = None,
