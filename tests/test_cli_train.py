@@ -204,7 +204,7 @@ def test_rehearsal_and_jitter(tr):
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
         "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0, "blind": 0.0,
-        "donors": "none",
+        "donors": "none", "units": "20,30,50",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -253,6 +253,37 @@ def test_recipe_option_is_noted_recorded_and_kept(tr, condition, option, value, 
     assert train_run.recipe_of(out)[key] == value
     r = vmdnn("train", "-c", condition, *TINY, "--out", "bad", option, bad)
     assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
+
+
+def test_units_pretrain_and_train_a_wider_network(tr):
+    """--units: pretrain and train another size; noted, stored, kept by DAgger; the paper's init refused."""
+    write_folder(tr / "data" / "pretrain", "grasp", n=2)
+    write_folder(tr / "data" / "pretrain", "gesture", n=4)
+    r = vmdnn("pretrain", "--epochs", "1", "-c", "mstnn-slow", "--units", "24,36,60", "--out", "runs/pre-wide")
+    assert r.exit_code == 0, r.output
+    wide = tr / "runs" / "pre-wide" / "mstnn-slow" / "model.pt"
+    assert load_checkpoint(wide)["config"]["mf_units"] == 60
+    r = vmdnn("pretrain", "--epochs", "1", "-c", "mstnn-slow", "--units", "20,30,50", "--out", "runs/pre-wide")
+    assert r.exit_code != 0 and "--units 24,36,60, not 20,30,50" in r.output, r.output
+    r = vmdnn("pretrain", "--epochs", "1", "-c", "mstnn-slow", "--units", "20,30")
+    assert r.exit_code != 0 and "--units '20,30': give three positive whole numbers" in r.output, r.output
+
+    r = vmdnn("train", "-c", "mstnn-slow", *TINY, "--units", "24,36,60", "--init", wide, "--rehearse", "none")
+    assert r.exit_code == 0, r.output
+    assert "units: PFC, M_S, M_F 24,36,60 (the paper's 20,30,50" in r.output
+    out = tr / "runs" / "mstnn-slow"
+    ckpt = load_checkpoint(out / "model.pt")
+    assert (ckpt["config"]["pfc_units"], ckpt["config"]["ms_units"]) == (24, 36)
+    assert ckpt["model"]["pfc_rec.weight"].shape == (24, 24 + 36)  # from PFC and M_S
+    assert train_run.recipe_of(out)["units"] == "24,36,60"
+    r = vmdnn("train", "-c", "mstnn-slow", "--epochs", "3", "--batch-size", "2")  # resumed without --units
+    assert r.exit_code != 0 and "--units 24,36,60, not 20,30,50" in r.output, r.output
+    # the paper-sized pretraining cannot start a wider network: one line that says what to do
+    r = vmdnn("pretrain", "--epochs", "1", "-c", "mstnn-slow")
+    assert r.exit_code == 0, r.output
+    r = vmdnn("train", "-c", "mstnn-slow", *TINY, "--units", "24,36,60", "--out", "runs/w2")
+    lines = r.output.strip().splitlines()
+    assert r.exit_code != 0 and len(lines) == 1 and "pretrain with the same --units" in lines[0], r.output
 
 
 def test_cued_rehearsal(tr):

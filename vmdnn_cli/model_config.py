@@ -3,6 +3,7 @@
     >>> from vmdnn_cli.model_config import ModelConfig, get_condition
     >>> cfg = get_condition("mstnn-slow")        # tau_vs=15, tau_pfc=150
     >>> cfg.vf_shape, cfg.vs_shape               # ((11, 15), (3, 5))
+    >>> wide = get_condition("mstnn-slow", **parse_units("40,60,100"))  # PFC, M_S, M_F twice the paper's
 
 Sizes are written (height, width); the paper writes them width x height ("15 x 11", "5 x 3").
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from vmdnn_cli.errors import VMDNNError
+
+UNITS = ("pfc_units", "ms_units", "mf_units")  # the sizes `--units` sets
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,9 @@ class ModelConfig:
     n_gestures: int = 4  # left, right, tall, long (§IV-C)
 
     def __post_init__(self) -> None:
+        for name in UNITS:
+            if getattr(self, name) < 1:
+                raise VMDNNError(f"model config: {name} must be >= 1, got {getattr(self, name)}")
         for name in ("tau_vf", "tau_vs", "tau_pfc", "tau_ms", "tau_mf", "tau_mo"):
             if getattr(self, name) < 1:
                 raise VMDNNError(f"model config: {name} must be >= 1, got {getattr(self, name)}")
@@ -99,6 +105,25 @@ def get_condition(name: str, **overrides) -> ModelConfig:
         raise VMDNNError(f"unknown condition '{name}'; choose one of {', '.join(CONDITIONS)}")
     tau_vs, tau_pfc = CONDITIONS[name]
     return replace(ModelConfig(), **{"condition": name, "tau_vs": tau_vs, "tau_pfc": tau_pfc, **overrides})
+
+
+def parse_units(text: str | None) -> dict[str, int]:
+    """'40,60,100' -> {'pfc_units': 40, 'ms_units': 60, 'mf_units': 100}: the PFC, M_S and M_F sizes.
+
+    The paper's are 20, 30, 50 (§IV-B, "found empirically"; it notes the structure "can be extended
+    depending on the complexity of the task"). None or "" gives {} (the paper's); VMDNNError on bad text.
+    """
+    if text is None or not str(text).strip():
+        return {}
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) != len(UNITS) or not all(p.isdigit() and int(p) >= 1 for p in parts):
+        raise VMDNNError(f"--units '{text}': give three positive whole numbers PFC,M_S,M_F (the paper's: 20,30,50)")
+    return dict(zip(UNITS, map(int, parts), strict=True))
+
+
+def units_of(cfg: ModelConfig) -> str:
+    """'20,30,50': the PFC, M_S and M_F sizes of `cfg`, as parse_units reads them."""
+    return ",".join(str(getattr(cfg, name)) for name in UNITS)
 
 
 def config_from_dict(d: dict) -> ModelConfig:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from vmdnn_cli.dataset import collected_hand, load_gesture_clips, load_trials
 from vmdnn_cli.model import VMDNN, load_vision
-from vmdnn_cli.model_config import get_condition
+from vmdnn_cli.model_config import get_condition, parse_units
 from vmdnn_cli.train_config import TrainConfig, get_train_config
 from vmdnn_cli.train_run import (
     PRETRAIN_RUNS,
@@ -126,14 +126,16 @@ def pretrain(
     seed: int = 0,
     on_progress: OnProgress | None = None,
     jitter: float | None = None,
+    units: str | None = None,
 ) -> PretrainResult:
     """Pretrain `condition`: (a) vision on the gesture clips, then (b) grasping on the grasp trials.
 
     Writes into `<out>/<condition>/`; `epochs` (default VISION_EPOCHS / GRASP_EPOCHS) sets both stages.
     `jitter` is TrainConfig.jitter of both stages (None: the default recipe's, 0: off).
     `on_progress(stage, epoch, epochs, record)` gets ("vision" | "grasp", ...) as in `train_run`.
+    `units`: "PFC,M_S,M_F" sizes (model_config.parse_units; None: the paper's 20,30,50).
     """
-    model_cfg = get_condition(condition)
+    model_cfg = get_condition(condition, **parse_units(units))
     out_c = Path(out) / condition
     extra = {} if jitter is None else {"jitter": jitter}
     vision_cfg = get_train_config("default", epochs=epochs or VISION_EPOCHS, seed=seed, **extra)

@@ -32,7 +32,7 @@ from vmdnn_cli.dataset import TrialSet, collected_hand, load_trials
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, load_vision
-from vmdnn_cli.model_config import ModelConfig, get_condition
+from vmdnn_cli.model_config import UNITS, ModelConfig, get_condition, parse_units, units_of
 from vmdnn_cli.spec import GESTURES
 from vmdnn_cli.timeline import PHASES
 from vmdnn_cli.train_config import TILTED, TrainConfig, get_train_config
@@ -76,11 +76,14 @@ def resume_point(path: Path, cfg: ModelConfig, option: str = "--out") -> tuple[i
     ckpt = load_checkpoint(path)
     if ckpt["config"] != asdict(cfg):
         other = ckpt.get("condition")
-        what = (
-            f"condition '{other}', not '{cfg.condition}'"
-            if other != cfg.condition
-            else "another model config"
-        )
+        theirs = ckpt["config"] if isinstance(ckpt["config"], dict) else {}
+        their_units = ",".join(str(theirs.get(k, "?")) for k in UNITS)
+        if other != cfg.condition:
+            what = f"condition '{other}', not '{cfg.condition}'"
+        elif their_units != units_of(cfg):
+            what = f"--units {their_units}, not {units_of(cfg)}"
+        else:
+            what = "another model config"
         raise VMDNNError(
             f"{path} is a checkpoint of {what}; pass another {option} or delete {path.parent} to start fresh"
         )
@@ -105,7 +108,15 @@ def init_from(model: VMDNN, path: Path) -> str:
         value = state[k]
         if not isinstance(value, torch.Tensor) or value.shape != own[k].shape:
             got = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
-            raise VMDNNError(f"{path}: {k} has shape {got}, this model needs {tuple(own[k].shape)}")
+            theirs = ckpt["config"] if isinstance(ckpt.get("config"), dict) else {}
+            their_units = ",".join(str(theirs.get(u, "?")) for u in UNITS)
+            hint = (
+                f" (it has --units {their_units}, this model {units_of(model.cfg)}: pretrain with the same --units "
+                "and pass its model.pt as --init)"
+                if their_units != units_of(model.cfg)
+                else ""
+            )
+            raise VMDNNError(f"{path}: {k} has shape {got}, this model needs {tuple(own[k].shape)}{hint}")
     if vision_only:
         load_vision(model, state)
     else:
@@ -217,6 +228,7 @@ def prepare_training(
     decoupled_decay: float | None = None,
     blind: float | None = None,
     num_threads: int | None = None,
+    units: str | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -240,8 +252,11 @@ def prepare_training(
 
     `num_threads`: torch CPU threads (TrainConfig.num_threads; None or 0: half the cores, see
     training.set_threads); a resumed run may change it.
+
+    `units`: "PFC,M_S,M_F" sizes (model_config.parse_units; None: the paper's 20,30,50). Another
+    size than the pretrained init's needs an --init pretrained with the same units.
     """
-    model_cfg = get_condition(condition)
+    model_cfg = get_condition(condition, **parse_units(units))
     overrides = {
         k: v
         for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr), ("augment", augment),
@@ -275,6 +290,9 @@ def prepare_training(
         init_note = f"init: none ({default} not found): training from scratch; `vmdnn pretrain` makes it"
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
     notes = [f"data: {trials.describe()}"]
+    if units_of(model_cfg) != units_of(get_condition(condition)):
+        notes.append(f"units: PFC, M_S, M_F {units_of(model_cfg)} (the paper's {units_of(get_condition(condition))}, "
+                     "§IV-B)")  # fmt: skip
     rehearsal = None
     if rehearse is None and cfg.rehearse:  # the pretrain split beside the trials, when collected
         beside = Path(data).with_name(PRETRAIN_SPLIT)
@@ -581,6 +599,8 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
     options["decoupled_decay"] = train_cfg.get("decoupled_decay", 0.0)
     options["blind"] = train_cfg.get("blind", 0.0)
+    model = json.loads(config.read_text()).get("model", {})
+    options["units"] = ",".join(str(model.get(k, getattr(ModelConfig(), k))) for k in UNITS)
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"

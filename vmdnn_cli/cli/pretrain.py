@@ -16,7 +16,7 @@ import typer
 
 from vmdnn_cli.cli.common import progress, user_errors
 from vmdnn_cli.cli.train import check_positive, epoch_bar, say
-from vmdnn_cli.model_config import CONDITIONS, get_condition
+from vmdnn_cli.model_config import CONDITIONS, get_condition, parse_units
 from vmdnn_cli.pretraining import GRASP_EPOCHS, PRETRAIN_DATA, VISION_EPOCHS, pretrain
 from vmdnn_cli.train_run import PRETRAIN_RUNS
 
@@ -54,14 +54,23 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        units: Annotated[
+            str | None,
+            typer.Option(
+                help="Sizes of PFC, M_S and M_F as PFC,M_S,M_F (default: the paper's 20,30,50, §IV-B); "
+                "train with the same --units and this run's model.pt as --init.",
+                show_default=False,
+            ),
+        ] = None,
     ) -> None:
         check_positive("--epochs", epochs)
         with user_errors():
             names = list(CONDITIONS) if condition == "all" else [get_condition(condition).condition]
+            parse_units(units)  # a bad --units: one line, before any stage
             for name in names:
                 with progress() as bar:
                     result = pretrain(
-                        name, data=data, out=out, epochs=epochs, seed=seed, jitter=jitter,
+                        name, data=data, out=out, epochs=epochs, seed=seed, jitter=jitter, units=units,
                         on_progress=epoch_bar(bar, name),
                     )
                 say(f"{name}:")

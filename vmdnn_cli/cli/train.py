@@ -259,6 +259,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        units: Annotated[
+            str | None,
+            typer.Option(
+                help="Sizes of PFC, M_S and M_F as PFC,M_S,M_F (default: the paper's 20,30,50, §IV-B); "
+                "another size needs an --init from `vmdnn pretrain --units` with the same sizes.",
+                show_default=False,
+            ),
+        ] = None,
         threads: Annotated[
             int | None,
             typer.Option(
@@ -304,6 +312,7 @@ def register(app: typer.Typer) -> None:
                 donors=donors,
                 warp=warp,
                 num_threads=threads,
+                units=units,
             )
             for note in job.notes:
                 say(note)
