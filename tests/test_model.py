@@ -5,7 +5,14 @@ import torch
 
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, GestureClassifier, RecurrentScan, leaky, leaky_scan, load_vision
-from vmdnn_cli.model_config import CONDITIONS, ModelConfig, config_from_dict, get_condition
+from vmdnn_cli.model_config import (
+    CONDITIONS,
+    ModelConfig,
+    config_from_dict,
+    get_condition,
+    parse_units,
+    units_of,
+)
 
 
 def images(B: int, T: int, seed: int = 0) -> torch.Tensor:
@@ -39,6 +46,21 @@ def test_config_defaults_follow_the_paper():
 def test_unknown_condition_names_the_choices():
     with pytest.raises(VMDNNError, match="unknown condition 'x'; choose one of cnn-fast"):
         get_condition("x")
+
+
+def test_units_set_the_pfc_and_mtrnn_sizes():
+    cfg = get_condition("mstnn-slow", **parse_units("40, 60,100"))
+    assert (cfg.pfc_units, cfg.ms_units, cfg.mf_units, cfg.tau_pfc) == (40, 60, 100, 150.0)
+    assert units_of(cfg) == "40,60,100" and units_of(ModelConfig()) == "20,30,50" and parse_units(None) == {}
+    assert units_of({"pfc_units": 40}) == "40,30,50"  # a stored config without a size: the paper's
+    shapes = {n: tuple(p.shape) for n, p in VMDNN(cfg).named_parameters()}
+    assert shapes["pfc_from_vs.weight"] == (40, 8, 3, 5) and shapes["mf_rec.weight"] == (100, 60 + 100)
+    assert shapes["vs.weight"] == (8, 4, 7, 7) and shapes["mo.weight"] == (110, 100)  # vision, M_O unchanged
+    for bad in ("20,30", "20,0,50", "a,b,c", "1,2,3,4"):
+        with pytest.raises(VMDNNError, match="give three positive whole numbers"):
+            parse_units(bad)
+    with pytest.raises(VMDNNError, match="ms_units must be >= 1"):
+        ModelConfig(ms_units=0)
 
 
 def test_parameter_shapes():

@@ -121,9 +121,12 @@ def parse_units(text: str | None) -> dict[str, int]:
     return dict(zip(UNITS, map(int, parts), strict=True))
 
 
-def units_of(cfg: ModelConfig) -> str:
-    """'20,30,50': the PFC, M_S and M_F sizes of `cfg`, as parse_units reads them."""
-    return ",".join(str(getattr(cfg, name)) for name in UNITS)
+def units_of(cfg: ModelConfig | dict) -> str:
+    """'20,30,50': the PFC, M_S and M_F sizes of `cfg` (a ModelConfig, or its dict as a checkpoint or
+    config.json stores it; a size it lacks is the paper's), as parse_units reads them."""
+    if isinstance(cfg, ModelConfig):
+        return ",".join(str(getattr(cfg, name)) for name in UNITS)
+    return ",".join(str(cfg.get(name, getattr(ModelConfig(), name))) for name in UNITS)
 
 
 def config_from_dict(d: dict) -> ModelConfig:

@@ -32,7 +32,7 @@ from vmdnn_cli.dataset import TrialSet, collected_hand, load_trials
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, load_vision
-from vmdnn_cli.model_config import UNITS, ModelConfig, get_condition, parse_units, units_of
+from vmdnn_cli.model_config import ModelConfig, get_condition, parse_units, units_of
 from vmdnn_cli.spec import GESTURES
 from vmdnn_cli.timeline import PHASES
 from vmdnn_cli.train_config import TILTED, TrainConfig, get_train_config
@@ -76,8 +76,7 @@ def resume_point(path: Path, cfg: ModelConfig, option: str = "--out") -> tuple[i
     ckpt = load_checkpoint(path)
     if ckpt["config"] != asdict(cfg):
         other = ckpt.get("condition")
-        theirs = ckpt["config"] if isinstance(ckpt["config"], dict) else {}
-        their_units = ",".join(str(theirs.get(k, "?")) for k in UNITS)
+        their_units = units_of(ckpt["config"] if isinstance(ckpt["config"], dict) else {})
         if other != cfg.condition:
             what = f"condition '{other}', not '{cfg.condition}'"
         elif their_units != units_of(cfg):
@@ -108,8 +107,7 @@ def init_from(model: VMDNN, path: Path) -> str:
         value = state[k]
         if not isinstance(value, torch.Tensor) or value.shape != own[k].shape:
             got = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
-            theirs = ckpt["config"] if isinstance(ckpt.get("config"), dict) else {}
-            their_units = ",".join(str(theirs.get(u, "?")) for u in UNITS)
+            their_units = units_of(ckpt["config"] if isinstance(ckpt["config"], dict) else {})
             hint = (
                 f" (it has --units {their_units}, this model {units_of(model.cfg)}: pretrain with the same --units "
                 "and pass its model.pt as --init)"
@@ -599,8 +597,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
     options["decoupled_decay"] = train_cfg.get("decoupled_decay", 0.0)
     options["blind"] = train_cfg.get("blind", 0.0)
-    model = json.loads(config.read_text()).get("model", {})
-    options["units"] = ",".join(str(model.get(k, getattr(ModelConfig(), k))) for k in UNITS)
+    options["units"] = units_of(json.loads(config.read_text()).get("model", {}))
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"
