@@ -116,7 +116,7 @@ def parse_units(text: str | None) -> dict[str, int]:
     if text is None or not str(text).strip():
         return {}
     parts = [p.strip() for p in str(text).split(",")]
-    if len(parts) != len(UNITS) or not all(p.isdigit() and int(p) >= 1 for p in parts):
+    if len(parts) != len(UNITS) or not all(p.isascii() and p.isdigit() and int(p) >= 1 for p in parts):
         raise VMDNNError(f"--units '{text}': give three positive whole numbers PFC,M_S,M_F (the paper's: 20,30,50)")
     return dict(zip(UNITS, map(int, parts), strict=True))
 
