@@ -52,10 +52,7 @@ class ModelConfig:
     n_gestures: int = 4  # left, right, tall, long (§IV-C)
 
     def __post_init__(self) -> None:
-        for name in UNITS:
-            if getattr(self, name) < 1:
-                raise VMDNNError(f"model config: {name} must be >= 1, got {getattr(self, name)}")
-        for name in ("tau_vf", "tau_vs", "tau_pfc", "tau_ms", "tau_mf", "tau_mo"):
+        for name in (*UNITS, "tau_vf", "tau_vs", "tau_pfc", "tau_ms", "tau_mf", "tau_mo"):
             if getattr(self, name) < 1:
                 raise VMDNNError(f"model config: {name} must be >= 1, got {getattr(self, name)}")
         vf_h, vf_w = self.vf_shape
@@ -123,10 +120,9 @@ def parse_units(text: str | None) -> dict[str, int]:
 
 def units_of(cfg: ModelConfig | dict) -> str:
     """'20,30,50': the PFC, M_S and M_F sizes of `cfg` (a ModelConfig, or its dict as a checkpoint or
-    config.json stores it; a size it lacks is the paper's), as parse_units reads them."""
-    if isinstance(cfg, ModelConfig):
-        return ",".join(str(getattr(cfg, name)) for name in UNITS)
-    return ",".join(str(cfg.get(name, getattr(ModelConfig(), name))) for name in UNITS)
+    config.json stores it; a size it lacks, or anything else, gives the paper's), as parse_units reads them."""
+    values = vars(cfg) if isinstance(cfg, ModelConfig) else cfg if isinstance(cfg, dict) else {}
+    return ",".join(str(values.get(name, getattr(ModelConfig, name))) for name in UNITS)
 
 
 def config_from_dict(d: dict) -> ModelConfig:

@@ -76,7 +76,7 @@ def resume_point(path: Path, cfg: ModelConfig, option: str = "--out") -> tuple[i
     ckpt = load_checkpoint(path)
     if ckpt["config"] != asdict(cfg):
         other = ckpt.get("condition")
-        their_units = units_of(ckpt["config"] if isinstance(ckpt["config"], dict) else {})
+        their_units = units_of(ckpt["config"])
         if other != cfg.condition:
             what = f"condition '{other}', not '{cfg.condition}'"
         elif their_units != units_of(cfg):
@@ -107,7 +107,7 @@ def init_from(model: VMDNN, path: Path) -> str:
         value = state[k]
         if not isinstance(value, torch.Tensor) or value.shape != own[k].shape:
             got = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
-            their_units = units_of(ckpt["config"] if isinstance(ckpt["config"], dict) else {})
+            their_units = units_of(ckpt["config"])
             hint = (
                 f" (it has --units {their_units}, this model {units_of(model.cfg)}: pretrain with the same --units "
                 "and pass its model.pt as --init)"
@@ -288,9 +288,8 @@ def prepare_training(
         init_note = f"init: none ({default} not found): training from scratch; `vmdnn pretrain` makes it"
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
     notes = [f"data: {trials.describe()}"]
-    if units_of(model_cfg) != units_of(get_condition(condition)):
-        notes.append(f"units: PFC, M_S, M_F {units_of(model_cfg)} (the paper's {units_of(get_condition(condition))}, "
-                     "§IV-B)")  # fmt: skip
+    if units_of(model_cfg) != units_of(ModelConfig()):
+        notes.append(f"units: PFC, M_S, M_F {units_of(model_cfg)} (the paper's {units_of(ModelConfig())}, §IV-B)")
     rehearsal = None
     if rehearse is None and cfg.rehearse:  # the pretrain split beside the trials, when collected
         beside = Path(data).with_name(PRETRAIN_SPLIT)
@@ -578,7 +577,8 @@ def recipe_of(run_dir: str | Path) -> dict:
     config, fit = run_dir / "config.json", run_dir / FIT
     if not config.exists():
         return {}
-    train_cfg = json.loads(config.read_text()).get("train", {})
+    stored = json.loads(config.read_text())
+    train_cfg = stored.get("train", {})
     keys = ("batch_size", "lr", "augment", "attend_weight")
     options = {k: train_cfg[k] for k in keys if k in train_cfg}
     # settings that came later: a run whose files lack them was trained without
@@ -597,7 +597,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
     options["decoupled_decay"] = train_cfg.get("decoupled_decay", 0.0)
     options["blind"] = train_cfg.get("blind", 0.0)
-    options["units"] = units_of(json.loads(config.read_text()).get("model", {}))
+    options["units"] = units_of(stored.get("model", {}))
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
     options["donors"] = fitted.get("donors") or "none"
