@@ -29,6 +29,9 @@ def test_collect_writes_readable_trials_and_resumes(tmp_path):
     assert meta["trial"]["tutor_success"] == "true" and json.loads(meta["trial"]["spec_json"])["split"] == "tr"
     again = collect(CollectConfig(split="tr", trials=3, out=tmp_path, workers=1))
     assert (again.written, again.skipped) == (1, 2)
+    r = runner.invoke(app, ["collect", "--split", "tr", "--trials", "3", "--out", str(tmp_path), "--workers", "1"])
+    report = json.loads((tmp_path / "tr" / "collect.json").read_text())
+    assert r.exit_code == 0 and report["tutor_retries"] == 3 and report["retried"] == [] and report["skipped"] == 3
 
 
 def test_same_seed_same_content(tmp_path):
@@ -76,6 +79,7 @@ def _one_line_error(result):
 def test_bad_input_gives_one_line_and_nonzero_exit(tmp_path):
     assert "--trials" in _one_line_error(runner.invoke(app, ["collect", "--trials", "-3", "--out", str(tmp_path)]))
     assert "unknown split" in _one_line_error(runner.invoke(app, ["collect", "--split", "bogus"]))
+    assert "--tutor-retries" in _one_line_error(runner.invoke(app, ["collect", "--tutor-retries", "-1", "--out", str(tmp_path)]))
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert "cannot write" in _one_line_error(runner.invoke(app, ["collect", "--out", str(blocker / "sub")]))

@@ -96,3 +96,27 @@ def test_judge_tells_a_knocked_over_or_pushed_target_from_a_missed_one(scene):
     assert over.reason == "knocked the target over" and over.target_tilt > 80 and not over.success
     assert pushed.reason == "pushed the target away" and 0.035 < pushed.target_shift < 0.045 and pushed.target_tilt < 5
     assert not any(v.confusion for v in (untouched, over, pushed))
+
+
+def test_plan_without_a_grasp_tilt(tutor):
+    spec = make_split("tr")[18]
+    first = tutor.plan(spec).info["tilt"]
+    other = tutor.plan(spec, skip_tilts=(first,))
+    assert other.info["tilt"] != first and other.feasible
+    with pytest.raises(ValueError, match="every grasp tilt"):
+        tutor.plan(spec, skip_tilts=(0.0, 15.0, 30.0, 45.0))
+
+
+def test_a_plan_the_judge_fails_is_replanned_with_another_tilt(scene, tutor):
+    # TR 18: the target the tall box turned -30 deg; its first plan (tilt 15) dropped
+    # the box on the machine that found it, tilts 0, 30 and 45 lifted it (docs/evaluation.md, item 48)
+    spec = make_split("tr")[18]
+    once = run_tutor_trial(scene, tutor, spec, retries=0)
+    kept = run_tutor_trial(scene, tutor, spec, retries=3)
+    assert kept.tutor_success, kept.info["judge"]
+    skipped = kept.info["plan"].get("skipped_tilts", [])
+    if once.tutor_success:  # nothing to retry: the first plan is kept
+        assert skipped == [] and kept.info["plan"]["tilt"] == once.info["plan"]["tilt"]
+    else:
+        assert skipped[0] == once.info["plan"]["tilt"] and kept.info["plan"]["tilt"] not in skipped
+        assert not np.allclose(kept.commands, once.commands)

@@ -131,14 +131,14 @@ class Tutor:
             self._anchors[key] = best[1]
         return self._anchors[key]
 
-    def continued_candidates(self, obj: ObjectSpec, steps: int = 8) -> Iterator[tuple]:
+    def continued_candidates(self, obj: ObjectSpec, steps: int = 8, tilts: tuple[float, ...] = TILTS) -> Iterator[tuple]:
         """Grasp postures found by continuation from each tilt's anchor, in TILTS order: the object
         is moved from the workspace centre to its place and turned to its yaw in `steps`, each IK
         solve seeded by the last, so the posture is a smooth function of position and yaw (a network
         can learn it). Yields (cost, q deg, grasp point, palm rotation, errors), lazily."""
         x0, y0 = (sum(self.cfg.workspace_x) / 2, sum(self.cfg.workspace_y) / 2)
         yaw0 = world_yaw(0.0, y0)
-        for tilt in TILTS:
+        for tilt in tilts:
             q = self.anchor(obj.kind, tilt)
             for s in np.linspace(0, 1, steps + 1)[1:]:
                 o = ObjectSpec(obj.kind, x0 + s * (obj.x - x0), y0 + s * (obj.y - y0), yaw0 + s * (obj.yaw - yaw0))
@@ -147,12 +147,13 @@ class Tutor:
             solved = self.ik.solve(point - rot @ np.array(GRASP_POINT), rot, q, iters=100)
             yield _candidate(solved, point, rot, tilt, continued=True)
 
-    def grasp_candidates(self, obj: ObjectSpec) -> Iterator[tuple]:
+    def grasp_candidates(self, obj: ObjectSpec, skip_tilts: tuple[float, ...] = ()) -> Iterator[tuple]:
         """Arm postures for grasping `obj`, preferred first, computed as they are asked for: the
         continued ones in tilt order (smooth in the object's pose), then those seeded from the
-        random postures, best cost first."""
-        yield from self.continued_candidates(obj)
-        yield from sorted(self._seeded_candidates(obj, TILTS), key=lambda c: c[0])
+        random postures, best cost first; none of a tilt in `skip_tilts`."""
+        keep = tuple(t for t in TILTS if t not in skip_tilts)
+        yield from self.continued_candidates(obj, tilts=keep)
+        yield from sorted(self._seeded_candidates(obj, keep), key=lambda c: c[0])
 
     def _seeded_candidates(self, obj: ObjectSpec, tilts) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray, dict]]:
         out = []
@@ -225,14 +226,18 @@ class Tutor:
                 break
         return q_high, q_ready, q_pre, approach, min(gaps), high_up
 
-    def plan(self, spec: TrialSpec) -> Plan:
+    def plan(self, spec: TrialSpec, skip_tilts: tuple[float, ...] = ()) -> Plan:
+        """The trial's 120 commands; `skip_tilts`: grasp tilts not to use (a collection's retry of
+        a plan the physics judged failed, collect.run_tutor_trial)."""
+        if not set(TILTS) - set(skip_tilts):
+            raise ValueError(f"every grasp tilt {TILTS} skipped")
         c = self.cfg
         cmd = np.tile(HOME, (N_STEPS, 1))
         target = spec.target_object
         self.ik.place_boxes([((o.x, o.y, c.table_height + OBJECT_SIZES[o.kind][2] / 2),
                               tuple(s / 2 for s in OBJECT_SIZES[o.kind]), o.yaw) for o in spec.objects])  # fmt: skip
         chosen, ok = None, False
-        for candidate in self.grasp_candidates(target):  # the first (preferred) one whose moves work and clear the objects
+        for candidate in self.grasp_candidates(target, skip_tilts):  # the first (preferred) one whose moves work and clear the objects
             found = self._moves(target, candidate)
             if found is None:
                 continue
@@ -247,7 +252,7 @@ class Tutor:
                 ok = True
                 break
         if chosen is None:  # nothing reachable: plan the best candidate anyway, marked infeasible
-            best = min(self.grasp_candidates(target), key=lambda k: k[0])
+            best = min(self.grasp_candidates(target, skip_tilts), key=lambda k: k[0])
             chosen = self._moves(target, best, check=False)[0], None
         moves, transit = chosen
         if transit is None:

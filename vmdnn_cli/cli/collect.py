@@ -34,6 +34,10 @@ def register(app: typer.Typer) -> None:
             float,
             typer.Option(help="with --perturbed: chance an execution also starts the head's turn to the target 3-10 steps late (an experiment; docs/training.md)"),
         ] = 0.0,
+        tutor_retries: Annotated[
+            int,
+            typer.Option(help="a tutor plan the physics judge fails is replanned without its grasp tilt up to N times (0: the first plan, as before the fortieth session)"),
+        ] = 3,
         on_policy: Annotated[Path | None, typer.Option(help="instead: roll out this run's network on the OUT/<split> trials (guided by their plans) into RUN/onpolicy/ (DAgger)")] = None,
         beta: Annotated[float, typer.Option(help="with --on-policy: the scene executes beta * plan + (1 - beta) * network")] = 0.5,
         iteration: Annotated[int, typer.Option(help="with --on-policy: the DAgger iteration, in the file names")] = 1,
@@ -53,7 +57,7 @@ def register(app: typer.Typer) -> None:
             if on_policy is not None:
                 _on_policy(on_policy, out / split, trials, workers, beta, iteration)
                 return
-            _collect(split, trials, out, seed, workers, perturbed, gaze_delay)
+            _collect(split, trials, out, seed, workers, perturbed, gaze_delay, tutor_retries)
 
 
 def _on_policy(run: Path, data: Path, trials: int | None, workers: int, beta: float, iteration: int) -> None:
@@ -85,14 +89,15 @@ def _sheet(path: Path) -> None:
 
 
 def _collect(
-    split: str, trials: int | None, out: Path, seed: int, workers: int, perturbed: int = 0, gaze_delay: float = 0.0
+    split: str, trials: int | None, out: Path, seed: int, workers: int, perturbed: int = 0, gaze_delay: float = 0.0,
+    tutor_retries: int = 3,
 ) -> None:
     from vmdnn_cli.collect import CollectConfig, collect
 
     cfg = CollectConfig(split=split, trials=trials, out=out, seed=seed, workers=workers, perturbed=perturbed,
-                        gaze_delay=gaze_delay)  # fmt: skip
+                        gaze_delay=gaze_delay, tutor_retries=tutor_retries)  # fmt: skip
     bar = progress()
-    state = {}
+    state = {"retried": []}
 
     def on_start(n_todo: int, n_skipped: int) -> None:
         if n_skipped:
@@ -102,6 +107,8 @@ def _collect(
 
     def on_progress(result: dict, done: int, total: int) -> None:
         state["ok"] += bool(result["success"])
+        if result.get("skipped_tilts"):
+            state["retried"].append({"name": result["name"], "skipped_tilts": result["skipped_tilts"]})
         bar.update(state["task"], completed=done, info=f"tutor ok {state['ok']}/{done}")
 
     with bar:
@@ -113,7 +120,9 @@ def _collect(
     )
     for f in s.failures[:10]:
         console.print(f"  tutor failed: {f['name']}: {f['reason']}")
-    report = {"split": split, "seed": seed, "perturbed": perturbed, "gaze_delay": gaze_delay, "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
+    if state["retried"]:
+        console.print(f"  replanned with another grasp tilt after a failed rehearsal: {len(state['retried'])} trial(s)")
+    report = {"split": split, "seed": seed, "perturbed": perturbed, "gaze_delay": gaze_delay, "tutor_retries": tutor_retries, "retried": state["retried"], "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
               "tutor_success_rate": s.tutor_success_rate if s.written else None,
               "wall_seconds": round(s.wall_seconds, 2), "workers": workers, "failures": s.failures}  # fmt: skip
     (s.folder / "collect.json").write_text(json.dumps(report, indent=2))
