@@ -57,6 +57,7 @@ class CollectSummary:
     tutor_ok: int = 0  # among the written
     wall_seconds: float = 0.0
     failures: list[dict] = field(default_factory=list)
+    retried: list[dict] = field(default_factory=list)  # {"name", "skipped_tilts"}: replanned after a failed rehearsal
 
     @property
     def tutor_success_rate(self) -> float:
@@ -209,6 +210,8 @@ def collect(cfg: CollectConfig, on_progress: Callable[[dict, int, int], None] | 
         summary.tutor_ok += bool(result["success"])
         if not result["success"]:
             summary.failures.append(result)
+        if result["skipped_tilts"]:
+            summary.retried.append({"name": result["name"], "skipped_tilts": result["skipped_tilts"]})
         if on_progress:
             on_progress(result, done, len(todo))
 

@@ -97,7 +97,7 @@ def _collect(
     cfg = CollectConfig(split=split, trials=trials, out=out, seed=seed, workers=workers, perturbed=perturbed,
                         gaze_delay=gaze_delay, tutor_retries=tutor_retries)  # fmt: skip
     bar = progress()
-    state = {"retried": []}
+    state = {}
 
     def on_start(n_todo: int, n_skipped: int) -> None:
         if n_skipped:
@@ -107,8 +107,6 @@ def _collect(
 
     def on_progress(result: dict, done: int, total: int) -> None:
         state["ok"] += bool(result["success"])
-        if result.get("skipped_tilts"):
-            state["retried"].append({"name": result["name"], "skipped_tilts": result["skipped_tilts"]})
         bar.update(state["task"], completed=done, info=f"tutor ok {state['ok']}/{done}")
 
     with bar:
@@ -120,9 +118,9 @@ def _collect(
     )
     for f in s.failures[:10]:
         console.print(f"  tutor failed: {f['name']}: {f['reason']}")
-    if state["retried"]:
-        console.print(f"  replanned with another grasp tilt after a failed rehearsal: {len(state['retried'])} trial(s)")
-    report = {"split": split, "seed": seed, "perturbed": perturbed, "gaze_delay": gaze_delay, "tutor_retries": tutor_retries, "retried": state["retried"], "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
+    if s.retried:
+        console.print(f"  replanned with another grasp tilt after a failed rehearsal: {len(s.retried)} trial(s)")
+    report = {"split": split, "seed": seed, "perturbed": perturbed, "gaze_delay": gaze_delay, "tutor_retries": tutor_retries, "retried": s.retried, "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
               "tutor_success_rate": s.tutor_success_rate if s.written else None,
               "wall_seconds": round(s.wall_seconds, 2), "workers": workers, "failures": s.failures}  # fmt: skip
     (s.folder / "collect.json").write_text(json.dumps(report, indent=2))
