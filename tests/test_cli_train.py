@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from vmdnn_cli import train_run
 from vmdnn_cli.cli import app
 from vmdnn_cli.model import VMDNN
-from vmdnn_cli.model_config import get_condition
+from vmdnn_cli.model_config import get_condition, parse_units
 from vmdnn_cli.training import load_checkpoint
 
 runner = CliRunner()
@@ -134,7 +134,7 @@ def test_the_note_for_a_pretraining_with_another_hand(tmp_path, monkeypatch):
 
 def test_init_from_a_vision_checkpoint_and_none(tr):
     torch.manual_seed(0)
-    m = VMDNN(get_condition("cnn-slow"))
+    m = VMDNN(get_condition("cnn-slow", **parse_units(None)))  # the default size
     torch.save({"model": m.state_dict(), "config": asdict(m.cfg), "kind": "vision"}, tr / "vision.pt")
     r = vmdnn("train", "-c", "cnn-slow", "--init", tr / "vision.pt", "--epochs", "1", "--out", tr / "a")
     assert r.exit_code == 0 and "vision pathway" in r.output, r.output
@@ -157,7 +157,7 @@ BAD = {
     "unknown recipe": (["-c", "cnn-fast", "--recipe", "fast"], "unknown training recipe 'fast'"),
     "threads 0": (["-c", "cnn-fast", "--threads", "0"], "--threads must be 1 to 16, got 0"),
     "corrupt mcap": (["-c", "cnn-fast", "--data", "broken"], "trial_0009.mcap: not an MCAP file"),
-    "wrong-shape init": (["-c", "mstnn-slow", "--init", "{small}"], "pfc_rec.weight has shape (20, 30), this model needs (20, 50)"),
+    "wrong-shape init": (["-c", "mstnn-slow", "--init", "{small}"], "pfc_from_vs.weight has shape (20, 8, 3, 5), this model needs (80, 8, 3, 5) (it has --units 20,10,50"),
     "init not a checkpoint": (["-c", "cnn-fast", "--init", "data/tr/trial_0000.mcap"], "not a readable checkpoint"),
     "init missing": (["-c", "cnn-fast", "--init", "nope.pt"], "nope.pt: no checkpoint there"),
     "other condition in out": (["-c", "cnn-fast", "--out", "runs/mstnn-slow"], "delete runs/mstnn-slow to start fresh"),
@@ -204,7 +204,7 @@ def test_rehearsal_and_jitter(tr):
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
         "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0, "blind": 0.0,
-        "donors": "none", "units": "20,30,50",
+        "donors": "none", "units": "80,120,200", "layouts": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -218,6 +218,26 @@ def test_rehearsal_and_jitter(tr):
     assert r.exit_code != 0 and "Traceback" not in r.output and r.output.startswith("error: ")
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "other", "--jitter", "2")
     assert r.exit_code != 0 and "jitter must be in 0..1" in r.output
+
+
+def test_layouts_folder_joins_the_trials(tr):
+    """data/layouts beside data/tr is trained with it by default; --layouts none and the paper recipe do not."""
+    write_folder(tr / "data" / "layouts", n=2, start=100)
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--rehearse", "none")
+    assert r.exit_code == 0, r.output
+    assert "data: 6 trials of 120 steps from data/tr (4) and data/layouts (2)" in r.output
+    out = tr / "runs" / "cnn-fast"
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["layouts"] == "data/layouts" and fit["layout_trials"] == 2 and fit["n_trials"] == 6
+    assert train_run.recipe_of(out)["layouts"] == "data/layouts"
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "off", "--layouts", "none")
+    assert r.exit_code == 0 and "data: 4 trials of 120 steps from data/tr" in r.output and "layouts" not in r.output
+    assert train_run.recipe_of(tr / "off")["layouts"] == "none"
+    r = vmdnn("train", "-c", "cnn-fast", "--recipe", "paper", "--epochs", "1", "--out", "paper")
+    assert r.exit_code == 0 and "layouts" not in r.output, r.output
+    for bad, message in (("nowhere", "nowhere: no such data folder"), ("data/tr", "the same folder as --data")):
+        r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--layouts", bad)
+        assert r.exit_code != 0 and message in r.output and "Traceback" not in r.output, r.output
 
 
 def test_weight_average_option(tr):
@@ -277,7 +297,7 @@ def test_units_pretrain_and_train_a_wider_network(tr):
     assert ckpt["model"]["pfc_rec.weight"].shape == (24, 24 + 36)  # from PFC and M_S
     assert train_run.recipe_of(out)["units"] == "24,36,60"
     r = vmdnn("train", "-c", "mstnn-slow", "--epochs", "3", "--batch-size", "2")  # resumed without --units
-    assert r.exit_code != 0 and "--units 24,36,60, not 20,30,50" in r.output, r.output
+    assert r.exit_code != 0 and "--units 24,36,60, not 80,120,200" in r.output, r.output
     # the paper-sized pretraining cannot start a wider network: one line that says what to do
     r = vmdnn("pretrain", "--epochs", "1", "-c", "mstnn-slow")
     assert r.exit_code == 0, r.output

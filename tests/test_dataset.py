@@ -11,7 +11,7 @@ import torch
 
 from vmdnn_cli import dataset
 from vmdnn_cli.channels import HIGH, LOW
-from vmdnn_cli.dataset import CACHE_DIR, load_gesture_clips, load_trials
+from vmdnn_cli.dataset import CACHE_DIR, join_trials, load_gesture_clips, load_trials
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.spec import GESTURES, ObjectSpec, TrialSpec
 from vmdnn_cli.trial_log import Trial, write_trial
@@ -184,3 +184,22 @@ def test_collected_hand_and_the_note_for_another_hand(tmp_path, monkeypatch):
     assert len(notes) == 1 and str(old) in notes[0] and "spread 0.0 cm a side, the scene's 1.0 cm" in notes[0]
     monkeypatch.setattr(robot, "SPREAD", 0.0)
     assert len(hand_notes([old, new])) == 1 and str(new) in hand_notes([old, new])[0]
+
+
+def test_joined_folders_keep_order_names_and_files(tmp_path):
+    write_folder(tmp_path / "tr", n=3)
+    write_folder(tmp_path / "layouts", n=2, start=100)
+    tr, more = load_trials(tmp_path / "tr"), load_trials(tmp_path / "layouts")
+    both = join_trials([tr, more])
+    assert len(both) == 5 and both.names[:3] == tr.names and both.names[3:] == ["layouts/trial_0100", "layouts/trial_0101"]
+    assert both.paths[3] == tmp_path / "layouts" / "trial_0100.mcap" and all(p.is_file() for p in both.paths)
+    assert torch.equal(both.images[3:], more.images) and torch.equal(both.commands[:3], tr.commands)
+    assert both.specs[3].index == 100 and "from " + str(tmp_path / "tr") + " (3) and " in both.describe()
+    assert join_trials([tr]) is tr
+    with pytest.raises(VMDNNError, match="both hold tr trial 0"):
+        join_trials([tr, load_trials(tmp_path / "tr")])  # the same trials twice
+    write_folder(tmp_path / "short", n=1, start=200)
+    short = load_trials(tmp_path / "short")
+    short.images = short.images[:, :50]
+    with pytest.raises(VMDNNError, match="of 50 steps"):
+        join_trials([tr, short])

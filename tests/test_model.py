@@ -7,6 +7,7 @@ from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, GestureClassifier, RecurrentScan, leaky, leaky_scan, load_vision
 from vmdnn_cli.model_config import (
     CONDITIONS,
+    DEFAULT_UNITS,
     ModelConfig,
     config_from_dict,
     get_condition,
@@ -51,7 +52,8 @@ def test_unknown_condition_names_the_choices():
 def test_units_set_the_pfc_and_mtrnn_sizes():
     cfg = get_condition("mstnn-slow", **parse_units("40, 60,100"))
     assert (cfg.pfc_units, cfg.ms_units, cfg.mf_units, cfg.tau_pfc) == (40, 60, 100, 150.0)
-    assert units_of(cfg) == "40,60,100" and units_of(ModelConfig()) == "20,30,50" and parse_units(None) == {}
+    assert units_of(cfg) == "40,60,100" and units_of(ModelConfig()) == "20,30,50" and parse_units("paper") == {}
+    assert parse_units(None) == parse_units("") == parse_units(DEFAULT_UNITS) == {"pfc_units": 80, "ms_units": 120, "mf_units": 200}
     assert units_of({"pfc_units": 40}) == "40,30,50"  # a stored config without a size: the paper's
     shapes = {n: tuple(p.shape) for n, p in VMDNN(cfg).named_parameters()}
     assert shapes["pfc_from_vs.weight"] == (40, 8, 3, 5) and shapes["mf_rec.weight"] == (100, 60 + 100)

@@ -30,5 +30,5 @@ def test_on_policy_trials_keep_the_plan_and_train_beside_the_data(tmp_path):
         assert near_gap < 3.0 and far_gap > 10.0, (near_gap, far_gap)
     assert near["network_success"] == 1.0  # the blended run succeeds like the tutor's
     job = prepare_training("mstnn-slow", data=tmp_path / "data" / "tr", out=tmp_path / "run", epochs=1,
-                           pretrain_runs=tmp_path / "none")  # fmt: skip
+                           pretrain_runs=tmp_path / "none", units="paper")  # fmt: skip (the run's size)
     assert job.alternates is not None and job.alternates[1].tolist() == [0, 1]  # <run>/onpolicy found

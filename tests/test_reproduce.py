@@ -16,7 +16,7 @@ from vmdnn_cli.train_config import DaggerConfig
 from vmdnn_cli.training import load_checkpoint
 
 TINY = {
-    "collect_trials": {"tr": 4, "pretrain": 2, "obj": 2, "sub": 2, "objxsub": 2},
+    "collect_trials": {"tr": 4, "layouts": 2, "pretrain": 2, "obj": 2, "sub": 2, "objxsub": 2},
     "perturbed": 1,
     "pretrain_epochs": 1,
     "train_epochs": 2,
@@ -77,6 +77,8 @@ def test_reproduce_runs_every_stage_then_resumes(tmp_path):
     assert (tmp_path / "runs" / "mstnn-slow" / "eval.json").exists()
     assert state["stages"]["dagger:mstnn-slow"]["rounds"][0]["epoch"] == 3  # 2 epochs + one round of 1
     assert load_checkpoint(tmp_path / "runs" / "mstnn-slow" / "model.pt")["epoch"] == 3
+    fit = json.loads((tmp_path / "runs" / "mstnn-slow" / "fit.json").read_text())  # the layouts beside TR
+    assert fit["layouts"] == str(tmp_path / "data" / "layouts") and fit["layout_trials"] == state["stages"]["collect:layouts"]["tutor_ok"]
     assert (tmp_path / "runs" / "occlusion.json").exists()
     page = (tmp_path / "page" / "results.md").read_text()
     for heading in ("Table 1", "Table 2", "Fig. 3", "Fig. 4-6", "DAgger rounds", "Wall times"):

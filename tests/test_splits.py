@@ -65,6 +65,9 @@ def test_random_splits_stay_in_the_workspace_and_apart():
             assert cfg.workspace_x[0] <= o.x <= cfg.workspace_x[1]
             assert cfg.workspace_y[0] <= o.y <= cfg.workspace_y[1]
     assert {s.subject for s in objxsub} <= set(NOVEL_SUBJECTS)
+    layouts = make_split("layouts", n=2)  # training trials at random layouts: their own stream
+    assert {s.split for s in layouts} == {"layouts"} and {s.subject for s in layouts} <= set(TRAINING_SUBJECTS)
+    assert [s.objects for s in layouts] != [s.objects for s in obj[:2]] and not any(overlap(*s.objects) for s in layouts)
 
 
 def test_pretrain_has_grasps_and_gesture_clips():

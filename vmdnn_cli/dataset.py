@@ -55,9 +55,18 @@ class TrialSet:
     names: list[str]  # file stems, e.g. "trial_0007"
     skipped: list[str] = field(default_factory=list)  # names left out because the tutor failed
     n_decoded: int = 0  # files decoded from MCAP by this load (the rest came from the cache)
+    parts: list[tuple[Path, int]] = field(default_factory=list)  # (folder, rows) of a joined set, in order
 
     def __len__(self) -> int:
         return len(self.names)
+
+    @property
+    def paths(self) -> list[Path]:
+        """Each row's MCAP file (the rows of a joined set come from several folders)."""
+        if not self.parts:
+            return [self.folder / f"{name}.mcap" for name in self.names]
+        folders = [folder for folder, n in self.parts for _ in range(n)]
+        return [folder / f"{name.split('/')[-1]}.mcap" for folder, name in zip(folders, self.names)]
 
     @property
     def n_steps(self) -> int:
@@ -71,7 +80,8 @@ class TrialSet:
     def describe(self) -> str:
         """One line: '200 trials of 120 steps from data/tr (3 skipped: tutor failed)'."""
         what = {"trial": "trials", "grasp": "grasp trials", "gesture": "gesture clips", "cued": "cued grasps"}[self.kind]
-        text = f"{len(self)} {what} of {self.n_steps} steps from {self.folder}"
+        where = " and ".join(f"{folder} ({n})" for folder, n in self.parts) if self.parts else str(self.folder)
+        text = f"{len(self)} {what} of {self.n_steps} steps from {where}"
         if self.skipped:
             text += f" ({len(self.skipped)} skipped: tutor failed)"
         return text
@@ -231,6 +241,44 @@ def load_trials(
         names=[name for name, _, _ in rows],
         skipped=skipped,
         n_decoded=n_decoded,
+    )
+
+
+def join_trials(sets: list[TrialSet]) -> TrialSet:
+    """One TrialSet of the rows of `sets` in order (several folders trained together, e.g. TR and the
+    layouts split). Rows after the first set's are named `<folder name>/<file stem>`, so names stay
+    unique; `TrialSet.paths` finds every row's file. VMDNNError when kinds, lengths or images differ."""
+    first = sets[0]
+    if len(sets) == 1:
+        return first
+    for other in sets[1:]:
+        if other.kind != first.kind:
+            raise VMDNNError(f"{other.folder} holds {other.kind} trials, {first.folder} {first.kind} trials")
+        if other.n_steps != first.n_steps:
+            raise VMDNNError(f"{other.folder} has trials of {other.n_steps} steps, {first.folder} of {first.n_steps}")
+        if other.images.shape[2:] != first.images.shape[2:]:
+            raise VMDNNError(f"{other.folder} has {tuple(other.images.shape[2:])} images, "
+                             f"{first.folder} {tuple(first.images.shape[2:])}")  # fmt: skip
+    names = list(first.names) + [f"{ts.folder.name}/{n}" for ts in sets[1:] for n in ts.names]
+    seen: dict[tuple, int] = {}
+    for k, ts in enumerate(sets):
+        for spec in ts.specs:
+            key = (spec.split, spec.seed, spec.index)
+            if seen.setdefault(key, k) != k:
+                raise VMDNNError(f"{ts.folder} and {sets[seen[key]].folder} both hold {spec.split} trial {spec.index} "
+                                 f"(seed {spec.seed}): join folders of different trials")  # fmt: skip
+    return TrialSet(
+        folder=first.folder,
+        kind=first.kind,
+        images=torch.cat([ts.images for ts in sets]),
+        commands=torch.cat([ts.commands for ts in sets]),
+        state=torch.cat([ts.state for ts in sets]),
+        phases=[p for ts in sets for p in ts.phases],
+        specs=[sp for ts in sets for sp in ts.specs],
+        names=names,
+        skipped=[n for n in first.skipped] + [f"{ts.folder.name}/{n}" for ts in sets[1:] for n in ts.skipped],
+        n_decoded=sum(ts.n_decoded for ts in sets),
+        parts=[(ts.folder, len(ts)) for ts in sets],
     )
 
 

@@ -4,6 +4,11 @@
     >>> cfg = get_condition("mstnn-slow")        # tau_vs=15, tau_pfc=150
     >>> cfg.vf_shape, cfg.vs_shape               # ((11, 15), (3, 5))
     >>> wide = get_condition("mstnn-slow", **parse_units("40,60,100"))  # PFC, M_S, M_F twice the paper's
+    >>> ours = get_condition("mstnn-slow", **parse_units(None))  # the default recipe's: 80, 120, 200
+
+ModelConfig's defaults are the paper's sizes; `vmdnn pretrain` and `vmdnn train` build four times
+them (DEFAULT_UNITS) unless given `--units` (`--units paper` or `20,30,50`: the paper's; why, and
+what it was measured to do: docs/departures.md, docs/training.md).
 
 Sizes are written (height, width); the paper writes them width x height ("15 x 11", "5 x 3").
 """
@@ -15,6 +20,7 @@ from dataclasses import dataclass, replace
 from vmdnn_cli.errors import VMDNNError
 
 UNITS = ("pfc_units", "ms_units", "mf_units")  # the sizes `--units` sets
+DEFAULT_UNITS = "80,120,200"  # PFC, M_S, M_F of the default recipe: four times the paper's (not §IV-B's)
 
 
 @dataclass(frozen=True)
@@ -108,9 +114,12 @@ def parse_units(text: str | None) -> dict[str, int]:
     """'40,60,100' -> {'pfc_units': 40, 'ms_units': 60, 'mf_units': 100}: the PFC, M_S and M_F sizes.
 
     The paper's are 20, 30, 50 (§IV-B, "found empirically"; it notes the structure "can be extended
-    depending on the complexity of the task"). None or "" gives {} (the paper's); VMDNNError on bad text.
+    depending on the complexity of the task"). None or "" gives DEFAULT_UNITS' sizes, "paper" {} (the
+    paper's); VMDNNError on bad text.
     """
     if text is None or not str(text).strip():
+        text = DEFAULT_UNITS
+    if str(text).strip().lower() == "paper":
         return {}
     parts = [p.strip() for p in str(text).split(",")]
     if len(parts) != len(UNITS) or not all(p.isascii() and p.isdigit() and int(p) >= 1 for p in parts):

@@ -133,7 +133,7 @@ def pretrain(
     Writes into `<out>/<condition>/`; `epochs` (default VISION_EPOCHS / GRASP_EPOCHS) sets both stages.
     `jitter` is TrainConfig.jitter of both stages (None: the default recipe's, 0: off).
     `on_progress(stage, epoch, epochs, record)` gets ("vision" | "grasp", ...) as in `train_run`.
-    `units`: "PFC,M_S,M_F" sizes (model_config.parse_units; None: the paper's 20,30,50).
+    `units`: "PFC,M_S,M_F" sizes (model_config.parse_units; None: DEFAULT_UNITS, 80,120,200).
     """
     model_cfg = get_condition(condition, **parse_units(units))
     out_c = Path(out) / condition

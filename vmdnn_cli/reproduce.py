@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from vmdnn_cli.errors import VMDNNError
-from vmdnn_cli.model_config import CONDITIONS
+from vmdnn_cli.model_config import CONDITIONS, DEFAULT_UNITS
 from vmdnn_cli.results_page import write_results_page
 from vmdnn_cli.train_config import TRAIN_CONFIGS, DaggerConfig
 from vmdnn_cli.train_run import RESUME_FREE
@@ -49,7 +49,7 @@ class ReproducePlan:
     runs: Path = Path("runs")
     results: Path = Path("docs/results.md")
     collect_trials: dict = field(
-        default_factory=lambda: {s: None for s in ("tr", "pretrain", "obj", "sub", "objxsub")}
+        default_factory=lambda: {s: None for s in ("tr", "layouts", "pretrain", "obj", "sub", "objxsub")}
     )
     """split -> first N configurations (None: the whole split; pretrain: N grasps and N clips)."""
     perturbed: int = 0
@@ -76,6 +76,7 @@ class ReproducePlan:
         recipe = TRAIN_CONFIGS["default"].to_dict()
         d["train_recipe"] = {k: v for k, v in recipe.items()
                              if k not in RESUME_FREE and not (k in LATER_OFF and v == LATER_OFF[k])}  # fmt: skip
+        d["units"] = DEFAULT_UNITS  # the network size pretrain and train build
         return json.loads(json.dumps(d, default=str))
 
 
@@ -89,7 +90,7 @@ QUICK = ReproducePlan(
     data=Path("data/quick"),
     runs=Path("runs/quick"),
     results=Path("runs/quick/results.md"),
-    collect_trials={"tr": 16, "pretrain": 8, "obj": 4, "sub": 8, "objxsub": 4},
+    collect_trials={"tr": 16, "layouts": 4, "pretrain": 8, "obj": 4, "sub": 8, "objxsub": 4},
     pretrain_epochs=5,
     train_epochs=20,
     dagger=DaggerConfig(rounds=0, epochs_per_round=5),  # `--dagger-rounds K`: K rounds of 5 epochs

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 
 GESTURES = ("left", "right", "tall", "long")
 OBJECT_KINDS = ("tall", "long")
-SPLITS = ("tr", "obj", "sub", "objxsub", "pretrain", "cued", "virtual", "wide")  # cued, virtual, wide: not in the paper
+SPLITS = ("tr", "obj", "sub", "objxsub", "pretrain", "cued", "virtual", "wide", "layouts")  # the last four: not in the paper
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class ObjectSpec:
 
 @dataclass(frozen=True)
 class TrialSpec:
-    split: str  # tr | obj | sub | objxsub | pretrain | cued | virtual | wide
+    split: str  # tr | obj | sub | objxsub | pretrain | cued | virtual | wide | layouts
     index: int  # position within its split
     seed: int  # the generator seed the split was made with
     gesture: str | None  # left | right | tall | long; None for gesture-free pretrain trials

@@ -10,12 +10,16 @@
 | cued | 200 single-object grasps at random places, each cued by a gesture that means the object | training subjects |
 | virtual | 400 gesture clips watched from home: 100 virtual subjects x the 4 gestures | virtual subjects |
 | wide | the same, by 100 wide virtual subjects | wide virtual subjects |
+| layouts | 200 two-object layouts at random in the workspace, drawn as OBJ's are | training subjects |
 
-The cued, virtual and wide splits are not in the paper. Cued: rehearsal grasps that look like TR trials
+The cued, virtual, wide and layouts splits are not in the paper. Cued: rehearsal grasps that look like TR trials
 while the gesture plays (the screen lit, a subject gesturing), where the pretrain grasps face a dark
 screen. Virtual: screens to paste over training trials (`vmdnn train --donors`), performed by
 people drawn inside the training subjects' ranges (`subjects.virtual_subject`; docs/training.md);
 wide: the same with every range widened (`subjects.wide_ranges`), people beyond the seven.
+Layouts: more training trials beside TR, at placements TR's 5 pair locations never show; drawn like
+OBJ's but from their own random stream, so no seed of them repeats a test layout's draw (`vmdnn
+train` reads `<data>/../layouts` beside TR when it holds trials; docs/training.md).
 
 The same seed gives the same specs. Random placements are kept only when both objects are
 reachable with a feasible tutor plan and do not overlap.
@@ -50,7 +54,7 @@ PAIR_LOCATIONS = (
     (0.305, -0.040, -0.160),
     (0.315, -0.020, -0.140),
 )
-SPLIT_SIZES = {"tr": 200, "obj": 60, "sub": 200, "objxsub": 60}
+SPLIT_SIZES = {"tr": 200, "obj": 60, "sub": 200, "objxsub": 60, "layouts": 200}
 PRETRAIN_GRASPS = 100  # single-object grasp trials of the pretrain split
 CUED_GRASPS = 200  # single-object grasps cued by a gesture (the cued split)
 SIDE_MARGIN = 0.03  # a cued object this far from the workspace's middle (y) may be cued by its side
@@ -60,7 +64,7 @@ PRETRAIN_TAKES = 4  # takes per (gesture, training subject) among the pretrain g
 MIN_GAP = 0.012  # free space between the two objects' footprints (m)
 MIN_SEPARATION = 0.08  # left and right object centres at least this far apart in y (m)
 _STREAM = {name: k for k, name in enumerate(SPLITS)}  # independent random streams per split
-PLACED = ("pretrain", "obj", "objxsub", "cued")  # splits whose placements are IK-checked (and cached)
+PLACED = ("pretrain", "obj", "objxsub", "cued", "layouts")  # splits whose placements are IK-checked (and cached)
 
 
 def check_split(split: str) -> str:
@@ -288,8 +292,8 @@ def make_split(split: str, seed: int = 0, n: int | None = None) -> list[TrialSpe
         return virtual_specs(seed, VIRTUAL_CLIPS if n is None else n, wide=split == "wide")
     elif split == "cued":
         return _cached(split, seed, n, lambda: cued_specs(seed, n or CUED_GRASPS))
-    elif split in ("obj", "objxsub"):
-        pool = TRAINING_SUBJECTS if split == "obj" else NOVEL_SUBJECTS
+    elif split in ("obj", "objxsub", "layouts"):
+        pool = NOVEL_SUBJECTS if split == "objxsub" else TRAINING_SUBJECTS
         return _cached(split, seed, n, lambda: random_specs(seed, split, n or SPLIT_SIZES[split], pool))
     else:
         n_grasps = PRETRAIN_GRASPS if n is None else n

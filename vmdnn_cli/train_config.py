@@ -5,18 +5,19 @@
     >>> cfg = TrainConfig(epochs=100)            # the default recipe, shorter
 
 The default departs from the paper to fit a laptop CPU: mini-batches of 10 trials, Adam with a
-cosine-decayed learning rate (2e-3 -> 2e-4) over 2,000 epochs instead of per-trial SGD at a
+cosine-decayed learning rate (2e-3 -> 2e-4) over 1,000 epochs instead of per-trial SGD at a
 constant 0.01 over 13,000. The objective is the paper's (eq. 5-8): KL summed over steps and groups
 plus the 0.0005 L2 term on kernels and weights, not biases (Adam's coupled weight decay adds exactly
-that gradient term). On top of the paper's data the default trains the pretrain split's 99 grasp
-trials beside TR and augments the screen (the gesture re-timed and re-lit, another performance of
-it pasted on half the drawn trials, the picture scaled by up to 12 % on half of them); none of that
-is in the paper (docs/training.md says why each is there and what it was measured to do).
-Measured on a 2-core CPU shared with another job (1 torch thread, see `training.set_threads`): an
-epoch of the default (196 TR + 99 rehearsed trials, 30 updates) takes 4.4-4.7 s, so the default's
-2,000 epochs take 2.4-2.8 hours a condition (146-171 min summed over the epochs of the four runs
-of docs/results.md). The paper's recipe makes 200 updates an epoch (3.8 s here without the
-augmentation: about 14 hours for 13,000 epochs).
+that gradient term). On top of the paper's data the default trains the layouts split's 200
+two-object trials at random placements and the pretrain split's 99 grasp trials beside TR, and
+augments the screen (the gesture re-timed and re-lit, another performance of it pasted on half the
+drawn trials, the picture scaled by up to 12 % on half of them); none of that is in the paper
+(docs/training.md says why each is there and what it was measured to do). The network it trains
+has four times the paper's units (model_config.DEFAULT_UNITS).
+Measured on a 2-core CPU (AMD EPYC; mstnn-slow, 400 trials + 99 rehearsed, 50 updates an epoch):
+3.36 s an epoch with 2 torch threads alone, 61 min for the 1,000; 4.43 s with 1 thread beside
+another training (79 min; see `training.set_threads`). The paper's recipe makes 200 updates an
+epoch at its units (3.8 s here without the augmentation: about 14 hours for 13,000 epochs).
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ class TrainConfig:
     """Learning rate; the paper's eta is 0.01 with SGD (§IV-B)."""
     lr_schedule: str = "cosine"
     """'constant' (the paper) or 'cosine': lr falls from lr to lr / 10 over the epochs."""
-    epochs: int = 2000
-    """Passes over the training trials; the paper trains 13,000 (§IV-B). 1,000 (the default until
-    the twenty-ninth session) fits TR as well but generalizes less with the screen scale on
-    (docs/training.md)."""
+    epochs: int = 1000
+    """Passes over the training trials; the paper trains 13,000 (§IV-B). 1,000 with the default's
+    four times the paper's units and the layouts split beside TR (the forty-second session's runs,
+    docs/training.md); 2,000 from the twenty-ninth session to the forty-third, at the paper's units
+    on TR alone, where 1,000 fitted TR as well but generalized less with the screen scale on."""
     batch_size: int = 10
     """Trials per update; the paper updates after every trial (§III-F), i.e. 1."""
     weight_decay: float = 0.0005
@@ -95,6 +97,10 @@ class TrainConfig:
     rehearse: bool = True
     """Train the pretrain split's single-object grasp trials beside the trials, when they are found
     (`<data>/../pretrain`; not in the paper, see docs/training.md)."""
+    layouts: bool = True
+    """Train the layouts split's two-object trials (random placements, training subjects) beside the
+    trials, when they are found (`<data>/../layouts`, `vmdnn collect --split layouts`; not in the
+    paper, which trains TR's 5 pair locations alone: docs/training.md, docs/departures.md)."""
     rehearse_draw: int = 0
     """How many of the rehearsed trials an epoch draws, a fresh random subset each epoch, so a
     large rehearsal folder (the cued split's 400 grasps) costs an epoch what the pretrain split's
@@ -198,6 +204,7 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
         scale=0.0,
         scale_chance=1.0,
         rehearse=False,
+        layouts=False,
     ),
 }
 

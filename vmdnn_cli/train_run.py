@@ -28,7 +28,7 @@ import torch
 from vmdnn_cli import robot
 from vmdnn_cli.augment import BLIND_FROM, ScreenDonors
 from vmdnn_cli.channels import CHANNELS, FOVEATION, GRASP, N_JOINTS
-from vmdnn_cli.dataset import TrialSet, collected_hand, load_trials
+from vmdnn_cli.dataset import TrialSet, collected_hand, join_trials, load_trials
 from vmdnn_cli.encoding import decode
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model import VMDNN, load_vision
@@ -48,6 +48,7 @@ from vmdnn_cli.trial_log import read_spec
 
 TRAIN_DATA = Path("data/tr")  # `vmdnn collect --split tr`
 PRETRAIN_SPLIT = "pretrain"  # data/pretrain beside data/tr: the grasp trials rehearsed by default
+LAYOUTS_SPLIT = "layouts"  # data/layouts beside data/tr: more two-object trials, trained beside TR by default
 RUNS = Path("runs")  # runs/<condition>/
 PRETRAIN_RUNS = RUNS / "pretrain"  # runs/pretrain/<condition>/model.pt: the default --init
 PRETRAIN_SUMMARY = "pretrain.json"  # what `vmdnn pretrain` writes beside that model.pt
@@ -227,6 +228,7 @@ def prepare_training(
     blind: float | None = None,
     num_threads: int | None = None,
     units: str | None = None,
+    layouts: str | Path | None = None,
 ) -> TrainJob:
     """Validate options, seed, load the data and initialise the model; VMDNNError on bad input.
 
@@ -251,7 +253,11 @@ def prepare_training(
     `num_threads`: torch CPU threads (TrainConfig.num_threads; None or 0: half the cores, see
     training.set_threads); a resumed run may change it.
 
-    `units`: "PFC,M_S,M_F" sizes (model_config.parse_units; None: the paper's 20,30,50). Another
+    `layouts`: a folder of more two-object trials (`vmdnn collect --split layouts`: random layouts,
+    training subjects; not in the paper, docs/training.md) joined to `data`'s; None: `<data>/../layouts`
+    when it holds trials and the recipe trains them (TrainConfig.layouts); "none": `data` alone (the paper's TR).
+
+    `units`: "PFC,M_S,M_F" sizes (model_config.parse_units; None: DEFAULT_UNITS, 80,120,200). Another
     size than the pretrained init's needs an --init pretrained with the same units.
     """
     model_cfg = get_condition(condition, **parse_units(units))
@@ -287,6 +293,16 @@ def prepare_training(
         init_path = None
         init_note = f"init: none ({default} not found): training from scratch; `vmdnn pretrain` makes it"
     trials = load_trials(data, kind="trial")  # after the cheap checks: a bad --init fails fast
+    if layouts is None and not cfg.layouts:
+        layouts = "none"
+    if layouts is None:
+        beside = Path(data).with_name(LAYOUTS_SPLIT)
+        layouts = beside if beside.resolve() != Path(data).resolve() and _holds(beside, "trial") else "none"
+    layouts = None if str(layouts).lower() == "none" else Path(layouts)
+    if layouts is not None:
+        if layouts.resolve() == Path(data).resolve():
+            raise VMDNNError(f"--layouts {layouts}: the same folder as --data")
+        trials = join_trials([trials, load_trials(layouts, kind="trial")])
     notes = [f"data: {trials.describe()}"]
     if units_of(model_cfg) != units_of(ModelConfig()):
         notes.append(f"units: PFC, M_S, M_F {units_of(model_cfg)} (the paper's {units_of(ModelConfig())}, §IV-B)")
@@ -379,7 +395,7 @@ def prepare_training(
         images = torch.cat([p[0][0] for p in parts])
         alternates = (images, torch.cat([p[0][1] for p in parts]))
         notes += [p[1] + f", each trial replaced by one with chance {cfg.augment:g}" for p in parts]
-    notes += hand_notes([Path(data), *([rehearsal.folder] if rehearsal else []), *perturbed])
+    notes += hand_notes([Path(data), *([layouts] if layouts else []), *([rehearsal.folder] if rehearsal else []), *perturbed])
     if not start:
         notes += init_hand_notes(init_path)
     changed = ""
@@ -418,7 +434,7 @@ def tilted_repeats(sets: list[TrialSet], k: int) -> tuple[torch.Tensor, str]:
     fingers by TILTED degrees or more, 1 for the others; and the note that says how many."""
     counts, parts = [], []
     for ts in sets:
-        tilted = [(plan_tilt(ts.folder / f"{name}.mcap") or 0.0) >= TILTED for name in ts.names]
+        tilted = [(plan_tilt(path) or 0.0) >= TILTED for path in ts.paths]
         counts += [k if t else 1 for t in tilted]
         parts.append(f"{sum(tilted)} of {len(ts)} {'trials' if ts.kind == 'trial' else ts.kind + ' trials'}")
     note = (f"tilted grasps: {' and '.join(parts)} (the tutor's fingers pitched {TILTED:g} deg or more) "
@@ -557,8 +573,8 @@ def load_alternates(
             continue
         if not torch.allclose(alt.commands[m], trials.commands[i], atol=1e-4):
             raise VMDNNError(
-                f"{alt.folder / alt.names[m]}.mcap: its teaching commands differ from "
-                f"{trials.folder / trials.names[i]}.mcap; recollect with `vmdnn collect --perturbed`"
+                f"{alt.paths[m]}: its teaching commands differ from "
+                f"{trials.paths[i]}; recollect with `vmdnn collect --perturbed`"
             )
         keep.append(m)
         base.append(i)
@@ -600,6 +616,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["units"] = units_of(stored.get("model", {}))
     fitted = json.loads(fit.read_text()) if fit.exists() else {}
     options["rehearse"] = fitted.get("rehearse") or "none"
+    options["layouts"] = fitted.get("layouts") or "none"
     options["donors"] = fitted.get("donors") or "none"
     return options
 
@@ -626,6 +643,8 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         "condition": job.condition,
         "epoch": result.epoch,
         "data": str(job.trials.folder),
+        "layouts": str(job.trials.parts[1][0]) if len(job.trials.parts) > 1 else None,
+        "layout_trials": job.trials.parts[1][1] if len(job.trials.parts) > 1 else 0,
         "skipped": job.trials.skipped,
         "init": job.init,
         "perturbed": None if job.alternates is None else int(job.alternates[1].numel()),

@@ -21,7 +21,7 @@ from vmdnn_cli.cli.common import console, progress, user_errors
 def register(app: typer.Typer) -> None:
     @app.command("collect")
     def collect_cmd(
-        split: Annotated[str, typer.Option(help="tr | obj | sub | objxsub | pretrain | cued | virtual | wide")] = "tr",
+        split: Annotated[str, typer.Option(help="tr | obj | sub | objxsub | pretrain | cued | virtual | wide | layouts")] = "tr",
         trials: Annotated[int | None, typer.Option(help="only the first N configurations (default: the whole split)")] = None,
         out: Annotated[Path, typer.Option(help="data folder; trials go to OUT/<split>/")] = Path("data"),
         seed: Annotated[int, typer.Option(help="seed of the configuration generator")] = 0,

@@ -57,7 +57,8 @@ def register(app: typer.Typer) -> None:
         units: Annotated[
             str | None,
             typer.Option(
-                help="Sizes of PFC, M_S and M_F as PFC,M_S,M_F (default: the paper's 20,30,50, §IV-B); "
+                help="Sizes of PFC, M_S and M_F as PFC,M_S,M_F (default: 80,120,200, four times the paper's; "
+                "'paper' or 20,30,50: §IV-B's); "
                 "train with the same --units and this run's model.pt as --init.",
                 show_default=False,
             ),

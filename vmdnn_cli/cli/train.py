@@ -243,6 +243,15 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        layouts: Annotated[
+            str | None,
+            typer.Option(
+                help="Folder of more two-object trials trained beside the trials (`vmdnn collect --split "
+                "layouts`: random layouts, training subjects; not in the paper); default <data>/../layouts "
+                "if it holds trials (the paper recipe: none); 'none': the trials alone.",
+                show_default=False,
+            ),
+        ] = None,
         donors: Annotated[
             str | None,
             typer.Option(
@@ -262,7 +271,8 @@ def register(app: typer.Typer) -> None:
         units: Annotated[
             str | None,
             typer.Option(
-                help="Sizes of PFC, M_S and M_F as PFC,M_S,M_F (default: the paper's 20,30,50, §IV-B); "
+                help="Sizes of PFC, M_S and M_F as PFC,M_S,M_F (default: 80,120,200, four times the paper's; "
+                "'paper' or 20,30,50: §IV-B's); "
                 "another size needs an --init from `vmdnn pretrain --units` with the same sizes.",
                 show_default=False,
             ),
@@ -308,6 +318,7 @@ def register(app: typer.Typer) -> None:
                 decoupled_decay=decoupled_decay,
                 blind=blind,
                 rehearse=rehearse,
+                layouts=layouts,
                 freeze_vision=freeze_vision,
                 donors=donors,
                 warp=warp,
