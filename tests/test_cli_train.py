@@ -233,6 +233,9 @@ def test_layouts_folder_joins_the_trials(tr):
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "off", "--layouts", "none")
     assert r.exit_code == 0 and "data: 4 trials of 120 steps from data/tr" in r.output and "layouts" not in r.output
     assert train_run.recipe_of(tr / "off")["layouts"] == "none"
+    assert json.loads((tr / "off" / "config.json").read_text())["data"] == {"data": "data/tr", "layouts": None}
+    r = vmdnn("train", "-c", "cnn-fast", "--epochs", "3", "--batch-size", "2", "--out", "off")  # resumed: now beside
+    assert r.exit_code == 0 and "trained with layouts none (now data/layouts)" in r.output, r.output
     r = vmdnn("train", "-c", "cnn-fast", "--recipe", "paper", "--epochs", "1", "--out", "paper")
     assert r.exit_code == 0 and "layouts" not in r.output, r.output
     for bad, message in (("nowhere", "nowhere: no such data folder"), ("data/tr", "the same folder as --data")):

@@ -402,6 +402,9 @@ def prepare_training(
     if start:
         notes.append(f"resuming {out / CHECKPOINT} at epoch {start}" + ("; --init ignored" if init else ""))
         changed = changed_settings(trained_with, cfg)
+        before, now = recorded_layouts(out, trained_with), str(layouts) if layouts else None
+        if before is not False and _resolved(before) != _resolved(now):
+            changed = ", ".join(filter(None, [changed, f"layouts {before or 'none'} (now {now or 'none'})"]))
         if changed:
             notes.append(f"note: its epochs so far were trained with {changed}; the rest use the settings above")
         init_desc = recorded_init(out) or f"resumed (epoch {start})"  # runs from before config.json kept it
@@ -412,6 +415,22 @@ def prepare_training(
         notes.append(f"already trained for {start} epochs (>= --epochs {cfg.epochs}): nothing to train")
     return TrainJob(condition, model, trials, cfg, out, init_desc, start, notes, alternates, rehearsal, screens, repeats,
                     [str(f) for f in extra], changed)  # fmt: skip
+
+
+def recorded_layouts(out: Path, trained_with: dict) -> str | None | bool:
+    """The layouts folder a run's epochs so far were trained with (None: TR alone), as its
+    config.json recorded it; a run whose recipe predates the option trained none; False: unknown."""
+    try:
+        data = json.loads((out / "config.json").read_text()).get("data")
+    except (OSError, ValueError, AttributeError):
+        data = None
+    if isinstance(data, dict):
+        return data.get("layouts")
+    return None if trained_with and "layouts" not in trained_with else False
+
+
+def _resolved(folder: str | None) -> Path | None:
+    return None if folder is None else Path(folder).resolve()
 
 
 def recorded_init(out: Path) -> str | None:
@@ -621,6 +640,11 @@ def recipe_of(run_dir: str | Path) -> dict:
     return options
 
 
+def _layouts_of(trials: TrialSet) -> str | None:
+    """The layouts folder joined to a training set's trials (None: none)."""
+    return str(trials.parts[1][0]) if len(trials.parts) > 1 else None
+
+
 def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainRunResult:
     """Train (resuming from job.out/model.pt), then measure and write the open-loop fit (fit.json)."""
     epochs = job.cfg.epochs
@@ -637,13 +661,14 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
         targets = torch.cat([targets, job.rehearsal.targets])
     result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates,
                    screens=job.screens, repeats=job.repeats,
-                   rehearsed=0 if job.rehearsal is None else len(job.rehearsal), init=job.init)  # fmt: skip
+                   rehearsed=0 if job.rehearsal is None else len(job.rehearsal), init=job.init,
+                   sources={"data": str(job.trials.folder), "layouts": _layouts_of(job.trials)})  # fmt: skip
     fit = open_loop_fit(job.model, job.trials)
     info = {
         "condition": job.condition,
         "epoch": result.epoch,
         "data": str(job.trials.folder),
-        "layouts": str(job.trials.parts[1][0]) if len(job.trials.parts) > 1 else None,
+        "layouts": _layouts_of(job.trials),
         "layout_trials": job.trials.parts[1][1] if len(job.trials.parts) > 1 else 0,
         "skipped": job.trials.skipped,
         "init": job.init,

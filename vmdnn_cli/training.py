@@ -455,6 +455,7 @@ def train(
     repeats: torch.Tensor | None = None,
     rehearsed: int = 0,
     init: str | None = None,
+    sources: dict | None = None,
 ) -> TrainResult:
     """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10).
 
@@ -467,6 +468,7 @@ def train(
     `rehearsed`: how many of the last rows are rehearsed trials, of which an epoch draws
     cfg.rehearse_draw when that is above 0.
     `init`: what the weights started from (a path, "scratch"), recorded in config.json.
+    `sources`: the data folders the rows came from ({"data": ..., "layouts": ...}), recorded there too.
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
     if not 0 <= rehearsed <= images.shape[0]:
@@ -483,6 +485,8 @@ def train(
     config = {"condition": model.cfg.condition, "model": asdict(model.cfg), "train": cfg.to_dict()}
     if init is not None:  # what the weights started from, so that a resumed run still knows
         config["init"] = init
+    if sources is not None:  # so that a resumed run can tell whether its data changed
+        config["data"] = sources
     write_json_atomic(config, out_dir / "config.json")
 
     weight = loss_weight(cfg, images.shape[1])
