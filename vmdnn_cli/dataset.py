@@ -276,7 +276,7 @@ def join_trials(sets: list[TrialSet]) -> TrialSet:
         phases=[p for ts in sets for p in ts.phases],
         specs=[sp for ts in sets for sp in ts.specs],
         names=names,
-        skipped=[n for n in first.skipped] + [f"{ts.folder.name}/{n}" for ts in sets[1:] for n in ts.skipped],
+        skipped=list(first.skipped) + [f"{ts.folder.name}/{n}" for ts in sets[1:] for n in ts.skipped],
         n_decoded=sum(ts.n_decoded for ts in sets),
         parts=[(ts.folder, len(ts)) for ts in sets],
     )

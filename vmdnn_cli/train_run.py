@@ -417,13 +417,19 @@ def prepare_training(
                     [str(f) for f in extra], changed)  # fmt: skip
 
 
+def _run_config(out: Path) -> dict:
+    """A run's config.json as training wrote it when it began ({} when missing or unreadable)."""
+    try:
+        config = json.loads((out / "config.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return config if isinstance(config, dict) else {}
+
+
 def recorded_layouts(out: Path, trained_with: dict) -> str | None | bool:
     """The layouts folder a run's epochs so far were trained with (None: TR alone), as its
     config.json recorded it; a run whose recipe predates the option trained none; False: unknown."""
-    try:
-        data = json.loads((out / "config.json").read_text()).get("data")
-    except (OSError, ValueError, AttributeError):
-        data = None
+    data = _run_config(out).get("data")
     if isinstance(data, dict):
         return data.get("layouts")
     return None if trained_with and "layouts" not in trained_with else False
@@ -435,10 +441,7 @@ def _resolved(folder: str | None) -> Path | None:
 
 def recorded_init(out: Path) -> str | None:
     """What a run's weights started from, as its config.json recorded it when training began."""
-    try:
-        init = json.loads((out / "config.json").read_text()).get("init")
-    except (OSError, ValueError):
-        return None
+    init = _run_config(out).get("init")
     return init if isinstance(init, str) else None
 
 
