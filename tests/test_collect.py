@@ -1,6 +1,7 @@
 """`vmdnn collect` end to end: real scene, real MCAP files, resume, determinism, bad input."""
 
 import json
+from importlib.metadata import version
 
 import numpy as np
 from mcap.reader import make_reader
@@ -13,6 +14,7 @@ from vmdnn_cli.collect import CollectConfig, collect
 from vmdnn_cli.trial_log import read_trial
 
 runner = CliRunner()
+pybullet_version = version("pybullet")  # the physics the trials were made with, recorded beside them
 
 
 def test_collect_writes_readable_trials_and_resumes(tmp_path):
@@ -32,6 +34,7 @@ def test_collect_writes_readable_trials_and_resumes(tmp_path):
     r = runner.invoke(app, ["collect", "--split", "tr", "--trials", "3", "--out", str(tmp_path), "--workers", "1"])
     report = json.loads((tmp_path / "tr" / "collect.json").read_text())
     assert r.exit_code == 0 and report["tutor_retries"] == 3 and report["retried"] == [] and report["skipped"] == 3
+    assert report["versions"]["pybullet"] == pybullet_version and report["versions"]["numpy"] == np.__version__
 
 
 def test_same_seed_same_content(tmp_path):

@@ -2,6 +2,7 @@
 
 import json
 import re
+from importlib.metadata import version
 from pathlib import Path
 
 import pytest
@@ -84,6 +85,7 @@ def test_reproduce_runs_every_stage_then_resumes(tmp_path):
     for heading in ("Table 1", "Table 2", "Fig. 3", "Fig. 4-6", "DAgger rounds", "Wall times"):
         assert heading in page
     assert "| mstnn-slow | 1 | 0.3 |" in page  # the DAgger round's row
+    assert f"pybullet {version('pybullet')}, numpy {version('numpy')}" in page  # the packages that made its bits
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", page)
     assert len(images) >= 4  # Fig. 3 and the analysis figures
     for rel in images:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS, DEFAULT_UNITS
+from vmdnn_cli.provenance import package_versions
 from vmdnn_cli.results_page import write_results_page
 from vmdnn_cli.train_config import TRAIN_CONFIGS, DaggerConfig
 from vmdnn_cli.train_run import RESUME_FREE
@@ -155,14 +156,14 @@ def _save_state(state: dict, path: Path) -> None:
 
 
 def machine() -> dict:
-    import torch
-
+    versions = package_versions()
     return {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
         "cpu_cores": cpu_cores(),
-        "python": platform.python_version(),
-        "torch": str(torch.__version__),
+        "python": versions.pop("python"),
+        "torch": versions["torch"],
+        "versions": versions,  # the packages that decide a result's bits (provenance.PACKAGES)
     }
 
 
