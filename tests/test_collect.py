@@ -35,6 +35,7 @@ def test_collect_writes_readable_trials_and_resumes(tmp_path):
     report = json.loads((tmp_path / "tr" / "collect.json").read_text())
     assert r.exit_code == 0 and report["tutor_retries"] == 3 and report["retried"] == [] and report["skipped"] == 3
     assert report["versions"]["pybullet"] == pybullet_version and report["versions"]["numpy"] == np.__version__
+    assert report["cpu"]["model"] and "SSE2" in report["cpu"]["numpy_simd"]
 
 
 def test_same_seed_same_content(tmp_path):

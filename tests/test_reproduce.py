@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from vmdnn_cli.cli import app
 from vmdnn_cli.errors import VMDNNError
+from vmdnn_cli.provenance import cpu
 from vmdnn_cli.reproduce import FULL, QUICK, get_plan, reproduce, stages
 from vmdnn_cli.results_page import write_results_page
 from vmdnn_cli.train_config import DaggerConfig
@@ -86,6 +87,7 @@ def test_reproduce_runs_every_stage_then_resumes(tmp_path):
         assert heading in page
     assert "| mstnn-slow | 1 | 0.3 |" in page  # the DAgger round's row
     assert f"pybullet {version('pybullet')}, numpy {version('numpy')}" in page  # the packages that made its bits
+    assert f"{cpu()['model']}, " in page  # and the processor
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", page)
     assert len(images) >= 4  # Fig. 3 and the analysis figures
     for rel in images:

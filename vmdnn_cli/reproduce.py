@@ -32,7 +32,7 @@ from pathlib import Path
 
 from vmdnn_cli.errors import VMDNNError
 from vmdnn_cli.model_config import CONDITIONS, DEFAULT_UNITS
-from vmdnn_cli.provenance import package_versions
+from vmdnn_cli.provenance import cpu, package_versions
 from vmdnn_cli.results_page import write_results_page
 from vmdnn_cli.train_config import TRAIN_CONFIGS, DaggerConfig
 from vmdnn_cli.train_run import RESUME_FREE
@@ -164,6 +164,7 @@ def machine() -> dict:
         "python": versions.pop("python"),
         "torch": versions["torch"],
         "versions": versions,  # the packages that decide a result's bits (provenance.PACKAGES)
+        "cpu": cpu(),  # and the processor: its model and NumPy's SIMD extensions
     }
 
 

@@ -158,6 +158,7 @@ def write_results_page(plan, state: dict, page_only: bool = False) -> list[Path]
     conditions = [c for c in CONDITIONS if c in plan.conditions]
     m = state.get("machine", {})
     packages = "".join(f", {k} {v}" for k, v in m.get("versions", {}).items() if k != "torch" and v)
+    processor = f"{m['cpu']['model']}, " if m.get("cpu", {}).get("model") else ""
     lines = [
         f"# VMDNN reproduction: results ({plan.name} plan)",
         "",
@@ -165,7 +166,7 @@ def write_results_page(plan, state: dict, page_only: bool = False) -> list[Path]
             f"Written by `vmdnn reproduce{' --quick' if plan.name == 'quick' else ''}"
             f"{' --page-only' if page_only else ''}` on "
             f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC. Machine: {m.get('platform', '?')}, "
-            f"{m.get('cpu_cores', '?')} CPU cores, Python {m.get('python', '?')}, torch {m.get('torch', '?')}{packages}. "
+            f"{processor}{m.get('cpu_cores', '?')} CPU cores, Python {m.get('python', '?')}, torch {m.get('torch', '?')}{packages}. "
             f"Data in `{plan.data}`, runs in `{runs}`."
         ),
         "",

@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 
 from vmdnn_cli.cli.common import console, progress, user_errors
-from vmdnn_cli.provenance import package_versions
+from vmdnn_cli.provenance import cpu, package_versions
 
 
 def register(app: typer.Typer) -> None:
@@ -124,5 +124,5 @@ def _collect(
     report = {"split": split, "seed": seed, "perturbed": perturbed, "gaze_delay": gaze_delay, "tutor_retries": tutor_retries, "retried": s.retried, "written": s.written, "skipped": s.skipped, "tutor_ok": s.tutor_ok,
               "tutor_success_rate": s.tutor_success_rate if s.written else None,
               "wall_seconds": round(s.wall_seconds, 2), "workers": workers, "failures": s.failures,
-              "versions": package_versions()}  # fmt: skip
+              "versions": package_versions(), "cpu": cpu()}  # fmt: skip
     (s.folder / "collect.json").write_text(json.dumps(report, indent=2))
