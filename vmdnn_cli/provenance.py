@@ -1,4 +1,4 @@
-"""The software a result was made with: the versions of the packages that decide its bits.
+"""What a result was made with: the package versions and the processor that decide its bits.
 
 A trial's physics (PyBullet), the tutor's inverse kinematics (NumPy), the rendered camera image
 (OpenCV) and the robot's model (icub-models) can each change a borderline grasp, so `collect.json`
