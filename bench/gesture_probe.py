@@ -1,9 +1,11 @@
 """Diagnostic: how well does a pretrained vision pathway read each split's gestures?
 
     python bench/gesture_probe.py runs/pretrain/mstnn-slow [--data data]
+    python bench/gesture_probe.py runs/d4gl0-mstnn-slow     # a run trained with --gesture-loss
 
 Loads `<run>/vision.pt` (`vmdnn pretrain`'s stage (a): V_I -> PFC -> softmax over the gestures,
-`model.GestureClassifier`) and runs it on the gesture phase (steps 1-50) of the recorded trials of
+`model.GestureClassifier`), or, for a run trained with `vmdnn train --gesture-loss W`, its
+`model.pt` (the end-to-end vision pathway and the gesture head trained beside it), and runs it on the gesture phase (steps 1-50) of the recorded trials of
 data/pretrain (its own clips), tr, sub, obj and objxsub: accuracy at step 50 per gesture, what the
 novel subject's gestures are read as, and the accuracy over steps 10-50. The training subjects
 are in tr and obj, the novel one in sub and objxsub (docs/training.md, "Image jitter"). Prints a
@@ -30,10 +32,17 @@ STEPS = PHASES["gesture"][1]
 
 
 def classifier(run: Path) -> GestureClassifier:
-    ckpt = load_checkpoint(run / VISION_CHECKPOINT)
+    if (run / VISION_CHECKPOINT).is_file():
+        ckpt = load_checkpoint(run / VISION_CHECKPOINT)
+        head = ckpt["head"]
+    else:  # a trained run: its head exists only with --gesture-loss
+        ckpt = load_checkpoint(run / "model.pt")
+        if "gesture_head" not in ckpt:
+            raise SystemExit(f"error: {run} has neither {VISION_CHECKPOINT} nor a model.pt trained with --gesture-loss")
+        head = ckpt["gesture_head"]
     net = GestureClassifier(VMDNN(config_from_dict(ckpt["config"])))
     net.model.load_state_dict(ckpt["model"])
-    net.head.load_state_dict(ckpt["head"])
+    net.head.load_state_dict(head)
     return net.eval()
 
 
@@ -46,7 +55,7 @@ def gesture_phase(data: Path, split: str) -> tuple[torch.Tensor, torch.Tensor]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run", type=Path, help="a pretrain run folder with vision.pt")
+    ap.add_argument("run", type=Path, help="a pretrain run folder with vision.pt, or a run trained with --gesture-loss")
     ap.add_argument("--data", type=Path, default=Path("data"))
     args = ap.parse_args()
     torch.set_num_threads(1)
