@@ -5,8 +5,8 @@
 
 Loads `<run>/vision.pt` (`vmdnn pretrain`'s stage (a): V_I -> PFC -> softmax over the gestures,
 `model.GestureClassifier`), or, for a run trained with `vmdnn train --gesture-loss W`, its
-`model.pt` (the end-to-end vision pathway and the gesture head trained beside it), and runs it on the gesture phase (steps 1-50) of the recorded trials of
-data/pretrain (its own clips), tr, sub, obj and objxsub: accuracy at step 50 per gesture, what the
+`model.pt` (the end-to-end vision pathway and the gesture head trained beside it), and runs it
+on the gesture phase (steps 1-50) of the recorded trials of data/pretrain (its own clips), tr, sub, obj and objxsub: accuracy at step 50 per gesture, what the
 novel subject's gestures are read as, and the accuracy over steps 10-50. The training subjects
 are in tr and obj, the novel one in sub and objxsub (docs/training.md, "Image jitter"). Prints a
 table and writes `<run>/gesture_probe.json`. Not a `vmdnn` command: a measurement kept so that its
@@ -26,7 +26,7 @@ from vmdnn_cli.model import VMDNN, GestureClassifier
 from vmdnn_cli.model_config import config_from_dict
 from vmdnn_cli.spec import GESTURES
 from vmdnn_cli.timeline import PHASES
-from vmdnn_cli.training import VISION_CHECKPOINT, load_checkpoint, to_float_images
+from vmdnn_cli.training import CHECKPOINT, VISION_CHECKPOINT, load_checkpoint, to_float_images
 
 STEPS = PHASES["gesture"][1]
 
@@ -36,9 +36,9 @@ def classifier(run: Path) -> GestureClassifier:
         ckpt = load_checkpoint(run / VISION_CHECKPOINT)
         head = ckpt["head"]
     else:  # a trained run: its head exists only with --gesture-loss
-        ckpt = load_checkpoint(run / "model.pt")
+        ckpt = load_checkpoint(run / CHECKPOINT)
         if "gesture_head" not in ckpt:
-            raise SystemExit(f"error: {run} has neither {VISION_CHECKPOINT} nor a model.pt trained with --gesture-loss")
+            raise SystemExit(f"error: {run} has neither {VISION_CHECKPOINT} nor a {CHECKPOINT} trained with --gesture-loss")
         head = ckpt["gesture_head"]
     net = GestureClassifier(VMDNN(config_from_dict(ckpt["config"])))
     net.model.load_state_dict(ckpt["model"])
