@@ -160,3 +160,19 @@ def test_a_trial_does_not_depend_on_the_trials_before_it():
     fresh.close()
     used.close()
     assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+
+
+def test_the_torsional_frictions_reach_the_boxes_and_the_hand():
+    """`object_spinning_friction` and `finger_spinning_friction` (Bullet's spinningFriction) are set
+    on both boxes and on every hand link, the defaults what the scene had before they were fields."""
+    from vmdnn_cli.bullet import p
+    from vmdnn_cli.scene import VMDNNScene
+    from vmdnn_cli.scene_config import SceneConfig
+
+    assert (SceneConfig().object_spinning_friction, SceneConfig().finger_spinning_friction) == (0.002, 0.0)
+    env = VMDNNScene(SceneConfig(object_spinning_friction=0.03, finger_spinning_friction=0.01))
+    env.reset(options={"spec": _spec()})
+    info = lambda body, link: p.getDynamicsInfo(body, link, physicsClientId=env.client)
+    assert [info(b, -1)[7] for b in env.objects] == [0.03, 0.03]
+    assert env.hand_links and all(info(env.robot, link)[7] == 0.01 for link in env.hand_links)
+    env.close()

@@ -96,7 +96,8 @@ class VMDNNScene(gym.Env):
         self.thumb_links = {self.link_index[n] for n in hand_names if n.startswith("r_thumb")}
         self.finger_links = {self.link_index[n] for n in hand_names if n.startswith(("r_index", "r_middle", "r_pinky"))}
         for link in self.hand_links:
-            p.changeDynamics(self.robot, link, lateralFriction=c.finger_friction, physicsClientId=cid)
+            p.changeDynamics(self.robot, link, lateralFriction=c.finger_friction,
+                             spinningFriction=c.finger_spinning_friction, physicsClientId=cid)  # fmt: skip
         for j in self.arm_neck + self.hand:  # no default velocity motors
             p.setJointMotorControl2(self.robot, j, p.VELOCITY_CONTROL, force=0, physicsClientId=cid)
         # table
@@ -146,7 +147,7 @@ class VMDNNScene(gym.Env):
             col, vis = self._object_shapes(o.kind)
             quat = p.getQuaternionFromEuler((0, 0, math.radians(o.yaw)))
             body = p.createMultiBody(c.object_mass, col, vis, (o.x, o.y, c.table_height + half[2]), quat, physicsClientId=cid)
-            p.changeDynamics(body, -1, lateralFriction=c.object_friction, spinningFriction=0.002,
+            p.changeDynamics(body, -1, lateralFriction=c.object_friction, spinningFriction=c.object_spinning_friction,
                              rollingFriction=0.0001, physicsClientId=cid)  # fmt: skip
             self.objects.append(body)
         self.rest_positions = [self.object_position(i) for i in range(len(self.objects))]

@@ -54,6 +54,8 @@ class SceneConfig:
     object_mass: float = 0.05  # kg
     object_friction: float = 2.0
     finger_friction: float = 2.0
+    object_spinning_friction: float = 0.002  # torsional friction of a box's contacts (Bullet's spinningFriction)
+    finger_spinning_friction: float = 0.0  # ... of the hand's links: what stops a pinched box pivoting between the pads
     table_friction: float = 0.8  # Bullet multiplies a contact's two coefficients: box on table 1.6
     object_gray: float = 0.25  # rendered intensity (same for both objects: type is read from shape)
     table_gray: float = 0.8
