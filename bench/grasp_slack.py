@@ -17,7 +17,8 @@ tipping over; docs/scene.md), `--scene FIELD=V` sets any numeric `SceneConfig` f
 the grasp centre that high above the table for that kind (`tutor.GRASP_HEIGHT`; a plan the tutor
 marks infeasible counts as a failure; with the default heights the replans are the recorded plans).
 Prints a table with the failures' reasons and writes
-`bench/grasp_slack.json` (or `--out`).
+`bench/grasp_slack.json` (or `--out`), with every execution's verdict and its target's kind and
+orientation (`per_trial`).
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def main() -> None:
         robot.SPREAD = spread  # before the scene derives the URDF (the cache key includes it)
         env = VMDNNScene(cfg)
         t0 = time.perf_counter()
-        rates, reasons = [], []
+        rates, reasons, per_trial = [], [], []
         for m in a.offsets:
             ok, why = 0, collections.Counter()
             for k, i in enumerate(idx):
@@ -111,6 +112,9 @@ def main() -> None:
                     env.step(c)
                 verdict = judge(env)
                 ok += verdict.success
+                target = ts.specs[i].objects[ts.specs[i].target]
+                per_trial.append({"index": i, "offset_deg": m, "success": bool(verdict.success), "reason": verdict.reason,
+                                  "kind": target.kind, "orientation": target.orientation})  # fmt: skip
                 if not verdict.success:
                     why[verdict.reason] += 1
             rates.append(100.0 * ok / len(idx))
@@ -119,7 +123,8 @@ def main() -> None:
             print(f"spread {spread * 100:.1f} cm, arm off by up to {m:.1f} deg: {rates[-1]:.1f} % of {len(idx)}"
                   f" (failed: {failed})", flush=True)  # fmt: skip
         env.close()
-        out["hands"][str(spread)] = {"success_pct": rates, "failures": reasons, "seconds": round(time.perf_counter() - t0, 1)}
+        out["hands"][str(spread)] = {"success_pct": rates, "failures": reasons, "seconds": round(time.perf_counter() - t0, 1),
+                                     "per_trial": per_trial}  # fmt: skip
     a.out.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {a.out}")
 
