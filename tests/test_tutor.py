@@ -10,7 +10,7 @@ from vmdnn_cli.judge import judge
 from vmdnn_cli.scene import HOME
 from vmdnn_cli.splits import make_split
 from vmdnn_cli.timeline import N_STEPS, PHASES
-from vmdnn_cli.tutor import ATTEND_HOLD, TABLE_TURN
+from vmdnn_cli.tutor import ATTEND_HOLD, TABLE_TURN, TILTS, tilt_order
 
 
 @pytest.mark.parametrize("index", [0, 57, 123])
@@ -108,8 +108,8 @@ def test_plan_without_a_grasp_tilt(tutor):
 
 
 def test_a_plan_the_judge_fails_is_replanned_with_another_tilt(scene, tutor):
-    # TR 18: the target the tall box turned -30 deg; its first plan (tilt 15) dropped
-    # the box on the machine that found it, tilts 0, 30 and 45 lifted it (docs/evaluation.md, item 48)
+    # TR 18: the target the tall box turned -30 deg; its first plan (tilt 15, before tutor.FIRST_TILT)
+    # dropped the box on the machine that found it, tilts 0, 30 and 45 lifted it (docs/evaluation.md, item 48)
     spec = make_split("tr")[18]
     once = run_tutor_trial(scene, tutor, spec, retries=0)
     kept = run_tutor_trial(scene, tutor, spec, retries=3)
@@ -120,3 +120,15 @@ def test_a_plan_the_judge_fails_is_replanned_with_another_tilt(scene, tutor):
     else:
         assert skipped[0] == once.info["plan"]["tilt"] and kept.info["plan"]["tilt"] not in skipped
         assert not np.allclose(kept.commands, once.commands)
+
+
+def test_at_minus_30_deg_both_kinds_are_grasped_with_one_wrist(tutor):
+    # tutor.FIRST_TILT: at -30 deg the first tilt reached was 15 for a tall box, 30 or 45 for a long one
+    specs = make_split("tr")
+    for kind in ("tall", "long"):
+        spec = next(s for s in specs if s.target == 0 and s.target_object.kind == kind and s.target_object.orientation == -30)
+        plan = tutor.plan(spec)
+        assert plan.feasible and plan.info["tilt"] == 45.0, (kind, plan.info)
+    level = next(s for s in specs if s.target_object.orientation == 0)
+    assert tutor.plan(level).info["tilt"] == 0.0
+    assert tilt_order(-30.0) == (45.0, 0.0, 15.0, 30.0) and tilt_order(15.0) == TILTS

@@ -32,6 +32,12 @@ from vmdnn_cli.timeline import N_STEPS, PHASES, phase_names
 GRASP_HEIGHT = {"tall": 0.05, "long": 0.03}  # grasp centre above the table (m)
 GRASP_SETBACK = {"tall": 0.0, "long": 0.015}  # grasp centre moved towards the near end (m)
 TILTS = (0.0, 15.0, 30.0, 45.0)  # finger pitch below horizontal tried by the planner (deg)
+# The tilt tried first at these orientation classes (deg), the others after it in TILTS order. At -30
+# the wrist cannot keep the fingers level: the first tilt it reaches was 15 for a tall box, 30 or 45
+# for a long one (two wrist families at one orientation); 45 is reached for both kinds and sides
+# (docs/evaluation.md, item 56). Keyed on the exact class (TR's and SUB's targets): a layouts target
+# a degree off -30 keeps TILTS order, a known jump in the data (item 56).
+FIRST_TILT = {-30.0: 45.0}
 # Approach directions tried, as the angle from vertical towards the robot in the fingers' vertical
 # plane (deg), with the approach length (m): from above the object top, diagonal, from behind.
 APPROACHES = ((0.0, None),)
@@ -57,6 +63,12 @@ def min_jerk(n: int) -> np.ndarray:
     """n samples in (0, 1] of the minimum-jerk profile 10s^3 - 15s^4 + 6s^5."""
     s = np.arange(1, n + 1) / n
     return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def tilt_order(orientation: float) -> tuple[float, ...]:
+    """The grasp tilts the planner tries for an object of this orientation class, first to last."""
+    first = FIRST_TILT.get(float(orientation))
+    return TILTS if first is None else (first, *(t for t in TILTS if t != first))
 
 
 def grasp_frame(obj: ObjectSpec, table_height: float, tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -149,9 +161,9 @@ class Tutor:
 
     def grasp_candidates(self, obj: ObjectSpec, skip_tilts: tuple[float, ...] = ()) -> Iterator[tuple]:
         """Arm postures for grasping `obj`, preferred first, computed as they are asked for: the
-        continued ones in tilt order (smooth in the object's pose), then those seeded from the
+        continued ones in `tilt_order` (smooth in the object's pose), then those seeded from the
         random postures, best cost first; none of a tilt in `skip_tilts`."""
-        keep = tuple(t for t in TILTS if t not in skip_tilts)
+        keep = tuple(t for t in tilt_order(obj.orientation) if t not in skip_tilts)
         yield from self.continued_candidates(obj, tilts=keep)
         yield from sorted(self._seeded_candidates(obj, keep), key=lambda c: c[0])
 
