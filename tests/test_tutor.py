@@ -123,7 +123,7 @@ def test_a_plan_the_judge_fails_is_replanned_with_another_tilt(scene, tutor):
 
 
 def test_at_minus_30_deg_both_kinds_are_grasped_with_one_wrist(tutor):
-    # tutor.FIRST_TILT: at -30 deg the first tilt reached was 15 for a tall box, 30 or 45 for a long one
+    # tutor.FIRST_TILT: at -30 deg (before it) the first tilt reached was 15 for a tall box, 30 or 45 for a long one
     specs = make_split("tr")
     for kind in ("tall", "long"):
         spec = next(s for s in specs if s.target == 0 and s.target_object.kind == kind and s.target_object.orientation == -30)
@@ -132,3 +132,6 @@ def test_at_minus_30_deg_both_kinds_are_grasped_with_one_wrist(tutor):
     level = next(s for s in specs if s.target_object.orientation == 0)
     assert tutor.plan(level).info["tilt"] == 0.0
     assert tilt_order(-30.0) == (45.0, 0.0, 15.0, 30.0) and tilt_order(15.0) == TILTS
+    # a range, not the class: layouts and OBJ targets a degree off -30 are grasped the same way
+    assert tilt_order(-28.7) == tilt_order(-22.5) == (45.0, 0.0, 15.0, 30.0)
+    assert tilt_order(-22.4) == tilt_order(-15.0) == TILTS

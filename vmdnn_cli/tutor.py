@@ -32,12 +32,14 @@ from vmdnn_cli.timeline import N_STEPS, PHASES, phase_names
 GRASP_HEIGHT = {"tall": 0.05, "long": 0.03}  # grasp centre above the table (m)
 GRASP_SETBACK = {"tall": 0.0, "long": 0.015}  # grasp centre moved towards the near end (m)
 TILTS = (0.0, 15.0, 30.0, 45.0)  # finger pitch below horizontal tried by the planner (deg)
-# The tilt tried first at these orientation classes (deg), the others after it in TILTS order. At -30
-# the wrist cannot keep the fingers level: the first tilt it reaches was 15 for a tall box, 30 or 45
-# for a long one (two wrist families at one orientation); 45 is reached for both kinds and sides
-# (docs/evaluation.md, item 56). Keyed on the exact class (TR's and SUB's targets): a layouts target
-# a degree off -30 keeps TILTS order, a known jump in the data (item 56).
-FIRST_TILT = {-30.0: 45.0}
+# (bound, tilt): for an object turned `bound` degrees or more the wrong way (orientation <= bound) the
+# planner tries `tilt` first, the others after it in TILTS order. At -30 the wrist cannot keep the
+# fingers level: the first tilt it reached was 15 for a tall box, 30 or 45 for a long one (two wrist
+# families at one orientation); 45 is reached for both kinds and sides (docs/evaluation.md, item 56).
+# A range, not the class alone: the layouts split and OBJ draw orientations from -30 to 30, and a
+# target a degree off -30 kept the level grasps (item 57). With 45 alone every layouts target from
+# -22.5 to -30 is reached, and only 2 of 5 tall boxes between -20 and -22.5 (item 56), so the bound.
+FIRST_TILT = (-22.5, 45.0)
 # Approach directions tried, as the angle from vertical towards the robot in the fingers' vertical
 # plane (deg), with the approach length (m): from above the object top, diagonal, from behind.
 APPROACHES = ((0.0, None),)
@@ -66,9 +68,11 @@ def min_jerk(n: int) -> np.ndarray:
 
 
 def tilt_order(orientation: float) -> tuple[float, ...]:
-    """The grasp tilts the planner tries for an object of this orientation class, first to last."""
-    first = FIRST_TILT.get(float(orientation))
-    return TILTS if first is None else (first, *(t for t in TILTS if t != first))
+    """The grasp tilts the planner tries for an object of this orientation (deg), first to last."""
+    bound, first = FIRST_TILT
+    if orientation > bound + 1e-9:
+        return TILTS
+    return (first, *(t for t in TILTS if t != first))
 
 
 def grasp_frame(obj: ObjectSpec, table_height: float, tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
