@@ -32,14 +32,15 @@ from vmdnn_cli.timeline import N_STEPS, PHASES, phase_names
 GRASP_HEIGHT = {"tall": 0.05, "long": 0.03}  # grasp centre above the table (m)
 GRASP_SETBACK = {"tall": 0.0, "long": 0.015}  # grasp centre moved towards the near end (m)
 TILTS = (0.0, 15.0, 30.0, 45.0)  # finger pitch below horizontal tried by the planner (deg)
-# (bound, tilt): for an object turned `bound` degrees or more the wrong way (orientation <= bound) the
-# planner tries `tilt` first, the others after it in TILTS order. At -30 the wrist cannot keep the
-# fingers level: the first tilt it reached was 15 for a tall box, 30 or 45 for a long one (two wrist
-# families at one orientation); 45 is reached for both kinds and sides (docs/evaluation.md, item 56).
-# A range, not the class alone: the layouts split and OBJ draw orientations from -30 to 30, and a
-# target a degree off -30 kept the level grasps (item 57). With 45 alone every layouts target from
-# -22.5 to -30 is reached, and only 2 of 5 tall boxes between -20 and -22.5 (item 56), so the bound.
-FIRST_TILT = (-22.5, 45.0)
+# (lowest, highest orientation in deg, kinds, tilt): for such an object the planner tries `tilt` first,
+# the others after it in TILTS order, so each kind takes one wrist over a band of orientations.
+# At -30 the wrist cannot keep the fingers level: the first tilt it reached was 15 for a tall box,
+# 30 or 45 for a long one (two wrist families at one orientation); 45 is reached for both kinds and
+# sides (docs/evaluation.md, item 56). At 30 a tall box as the first object took 0, 30 or 45 by place
+# (45 reached at all 20 of TR's places; item 57). Bands, not TR's classes: the layouts split and OBJ
+# draw orientations from -30 to 30, and with 45 alone every layouts target from -22.5 to -30 is
+# reached, only 2 of 5 tall boxes between -20 and -22.5 (item 56), and every tall one above 15.
+FIRST_TILT = ((-90.0, -22.5, ("tall", "long"), 45.0), (22.5, 90.0, ("tall",), 45.0))
 # Approach directions tried, as the angle from vertical towards the robot in the fingers' vertical
 # plane (deg), with the approach length (m): from above the object top, diagonal, from behind.
 APPROACHES = ((0.0, None),)
@@ -67,12 +68,12 @@ def min_jerk(n: int) -> np.ndarray:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
-def tilt_order(orientation: float) -> tuple[float, ...]:
-    """The grasp tilts the planner tries for an object of this orientation (deg), first to last."""
-    bound, first = FIRST_TILT
-    if orientation > bound + 1e-9:
-        return TILTS
-    return (first, *(t for t in TILTS if t != first))
+def tilt_order(orientation: float, kind: str) -> tuple[float, ...]:
+    """The grasp tilts the planner tries for an object of this orientation (deg) and kind, first to last."""
+    for low, high, kinds, first in FIRST_TILT:
+        if kind in kinds and low - 1e-9 <= orientation <= high + 1e-9:
+            return (first, *(t for t in TILTS if t != first))
+    return TILTS
 
 
 def grasp_frame(obj: ObjectSpec, table_height: float, tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -167,7 +168,7 @@ class Tutor:
         """Arm postures for grasping `obj`, preferred first, computed as they are asked for: the
         continued ones in `tilt_order` (smooth in the object's pose), then those seeded from the
         random postures, best cost first; none of a tilt in `skip_tilts`."""
-        keep = tuple(t for t in tilt_order(obj.orientation) if t not in skip_tilts)
+        keep = tuple(t for t in tilt_order(obj.orientation, obj.kind) if t not in skip_tilts)
         yield from self.continued_candidates(obj, tilts=keep)
         yield from sorted(self._seeded_candidates(obj, keep), key=lambda c: c[0])
 
