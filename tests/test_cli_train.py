@@ -203,8 +203,8 @@ def test_rehearsal_and_jitter(tr):
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0, "blind": 0.0,
-        "donors": "none", "units": "80,120,200", "layouts": "none",
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0, "grad_clip": 0.0,
+        "blind": 0.0, "donors": "none", "units": "80,120,200", "layouts": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -489,6 +489,18 @@ def test_decoupled_decay(tr):
         bad = "1.5" if not args else "0.03"
         r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--decoupled-decay", bad, *args)
         assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
+
+
+def test_grad_clip(tr):
+    """--grad-clip G clips each update's gradient, says so, records it; a negative bound is refused."""
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--grad-clip", "0.5")
+    assert r.exit_code == 0, r.output
+    assert "gradient clipped to a global norm of 0.5" in r.output, r.output
+    assert train_run.recipe_of(tr / "runs" / "cnn-fast")["grad_clip"] == 0.5
+    record = json.loads((tr / "runs" / "cnn-fast" / "log.jsonl").read_text().splitlines()[-1])
+    assert record["grad_norm_max"] >= record["grad_norm"] > 0
+    r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", "--grad-clip", "-1")
+    assert r.exit_code != 0 and "Traceback" not in r.output and "grad_clip" in r.output, r.output
 
 
 def test_tilted_repeat(tr):

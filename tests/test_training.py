@@ -66,6 +66,17 @@ def test_loss_decreases(tmp_path):
     assert set(record) >= {"epoch", "loss", "joint_err_deg", "grasp_err", "foveation_err", "seconds"}
 
 
+def test_the_gradient_norm_is_logged_and_clipped(tmp_path):
+    imgs, tgt = data()
+    m = model()
+    before = [p.detach().clone() for p in m.parameters()]
+    cfg = small(epochs=1, optimizer="sgd", lr=1.0, weight_decay=0.0, grad_clip=1e-6)
+    record = train(m, imgs, tgt, cfg, tmp_path, resume=False).history[-1]
+    assert record["grad_norm_max"] >= record["grad_norm"] > 1e-3  # logged before clipping
+    moved = torch.sqrt(sum(((p.detach() - b) ** 2).sum() for p, b in zip(m.parameters(), before)))
+    assert 0 < moved <= 2 * 1e-6 * 1.01  # two updates of lr 1, each gradient clipped to norm 1e-6
+
+
 def test_weight_decay_spares_biases(tmp_path):
     m = model()
     groups = param_groups(list(m.named_parameters()), 0.0005)

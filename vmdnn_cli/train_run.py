@@ -225,6 +225,7 @@ def prepare_training(
     tilted_repeat: int | None = None,
     rehearse_draw: int | None = None,
     decoupled_decay: float | None = None,
+    grad_clip: float | None = None,
     blind: float | None = None,
     num_threads: int | None = None,
     units: str | None = None,
@@ -269,7 +270,7 @@ def prepare_training(
                      ("scale_chance", scale_chance),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp),
                      ("tilted_repeat", tilted_repeat), ("rehearse_draw", rehearse_draw),
-                     ("decoupled_decay", decoupled_decay), ("blind", blind), ("num_threads", num_threads))
+                     ("decoupled_decay", decoupled_decay), ("grad_clip", grad_clip), ("blind", blind), ("num_threads", num_threads))
         if v is not None
     }
     cfg = get_train_config(recipe, seed=seed, **overrides)
@@ -332,6 +333,8 @@ def prepare_training(
                      f"{1 / (1 + cfg.warp):.2f}..{1 + cfg.warp:.2f}")  # fmt: skip
     if cfg.pfc_noise > 0:
         notes.append(f"PFC noise {cfg.pfc_noise:g}: PFC's state kicked by Gaussian noise at every training step")
+    if cfg.grad_clip > 0:
+        notes.append(f"gradient clipped to a global norm of {cfg.grad_clip:g} before each update")
     if cfg.decoupled_decay > 0:
         notes.append(f"decoupled weight decay {cfg.decoupled_decay:g}: kernels and weights shrunk by lr x "
                      f"{cfg.decoupled_decay:g} an update (AdamW), in place of the L2 gradient term")  # fmt: skip
@@ -634,6 +637,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["tilted_repeat"] = train_cfg.get("tilted_repeat", 1)
     options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
     options["decoupled_decay"] = train_cfg.get("decoupled_decay", 0.0)
+    options["grad_clip"] = train_cfg.get("grad_clip", 0.0)
     options["blind"] = train_cfg.get("blind", 0.0)
     options["units"] = units_of(stored.get("model", {}))
     fitted = json.loads(fit.read_text()) if fit.exists() else {}

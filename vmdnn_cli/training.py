@@ -24,6 +24,7 @@ import json
 import math
 import os
 import re
+import statistics
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -407,7 +408,7 @@ def _fit(
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr_at(epoch)
         order = epoch_order(n_trials, repeats, cfg.seed, epoch, draw)
-        total, parts = 0.0, []
+        total, parts, norms = 0.0, [], []
         for i in range(0, len(order), cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
             loss, part = batch_loss(idx, epoch)
@@ -418,14 +419,16 @@ def _fit(
                 )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            grads = [p.grad for _, p in named_params if p.grad is not None]
+            norms.append(nn.utils.get_total_norm(grads).item())  # before clipping: the log shows the spikes
             if cfg.grad_clip > 0:
-                nn.utils.clip_grad_norm_([p for _, p in named_params], cfg.grad_clip)
+                nn.utils.clip_grads_with_norm_([p for _, p in named_params], cfg.grad_clip, torch.tensor(norms[-1]))
             optimizer.step()
             averaged.update()
             total += loss.item() * len(idx)
             parts.append(part)
         record = {"epoch": epoch, "loss": total / len(order), **epoch_metrics(parts), "lr": cfg.lr_at(epoch),
-                  "drawn": len(order)}  # fmt: skip
+                  "drawn": len(order), "grad_norm": statistics.median(norms) if norms else math.nan, "grad_norm_max": max(norms, default=math.nan)}  # fmt: skip
         record["seconds"] = time.perf_counter() - t0
         with log_path.open("a") as f:
             f.write(json.dumps(record) + "\n")

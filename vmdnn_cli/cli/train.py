@@ -209,6 +209,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        grad_clip: Annotated[
+            float | None,
+            typer.Option(
+                help="Clip the gradient's global norm to this before each update (log.jsonl's grad_norm "
+                "shows the norms; default: the recipe's, 0 = off as in the paper).",
+                show_default=False,
+            ),
+        ] = None,
         blind: Annotated[
             float | None,
             typer.Option(
@@ -316,6 +324,7 @@ def register(app: typer.Typer) -> None:
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
                 decoupled_decay=decoupled_decay,
+                grad_clip=grad_clip,
                 blind=blind,
                 rehearse=rehearse,
                 layouts=layouts,
