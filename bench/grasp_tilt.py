@@ -3,8 +3,8 @@
     python bench/grasp_tilt.py runs/hsc-mstnn-slow runs/h2-mstnn-slow ... [--data data/tr] [--out FILE.md]
 
 The tutor grasps each box with the fingers pitched 0, 15, 30 or 45 degrees below horizontal
-(`tutor.tilt_order`: the first the wrist can reach for that place and yaw, 45 tried first from
--22.5 to -30 and for a tall box from 22.5 to 30), so the grasp postures of
+(`tutor.tilt_order`: the first the wrist can reach for that place and yaw, 45 tried first at
+-30), so the grasp postures of
 the 200 TR configurations fall into families, the tilted ones few. For each TR trial in a run's
 `eval.json` (`vmdnn eval`) this looks up the tilt of the tutor's plan in the collected trial of
 the same index (`<data>/trial_NNNN.mcap`, `info.plan.tilt`; its spec must be the eval's), and

@@ -133,17 +133,5 @@ def test_at_minus_30_deg_both_kinds_are_grasped_with_one_wrist(tutor):
     assert tutor.plan(level).info["tilt"] == 0.0
     steep = (45.0, 0.0, 15.0, 30.0)
     assert tilt_order(-30.0, "long") == tilt_order(-30.0, "tall") == steep and tilt_order(15.0, "tall") == TILTS
-    # bands, not the classes: layouts and OBJ targets a degree off -30 are grasped the same way
-    assert tilt_order(-28.7, "long") == tilt_order(-22.5, "tall") == steep
-    assert tilt_order(-22.4, "tall") == tilt_order(-15.0, "long") == TILTS
-    # at 30 only the tall box: its level grasp is out of reach at most of TR's places as the first object
-    assert tilt_order(30.0, "tall") == tilt_order(22.5, "tall") == steep
-    assert tilt_order(30.0, "long") == tilt_order(22.4, "tall") == TILTS
-
-
-def test_a_tall_box_turned_30_deg_is_grasped_with_one_wrist(tutor):
-    specs = make_split("tr")
-    for target in (0, 1):
-        spec = next(s for s in specs if s.target == target and s.target_object.kind == "tall" and s.target_object.orientation == 30)
-        plan = tutor.plan(spec)
-        assert plan.feasible and plan.info["tilt"] == 45.0, (target, plan.info)
+    # the class alone: bands around -30 and 30 were measured worse (docs/evaluation.md, item 57)
+    assert tilt_order(-28.7, "long") == tilt_order(30.0, "tall") == tilt_order(-15.0, "tall") == TILTS

@@ -33,14 +33,13 @@ GRASP_HEIGHT = {"tall": 0.05, "long": 0.03}  # grasp centre above the table (m)
 GRASP_SETBACK = {"tall": 0.0, "long": 0.015}  # grasp centre moved towards the near end (m)
 TILTS = (0.0, 15.0, 30.0, 45.0)  # finger pitch below horizontal tried by the planner (deg)
 # (lowest, highest orientation in deg, kinds, tilt): for such an object the planner tries `tilt` first,
-# the others after it in TILTS order, so each kind takes one wrist over a band of orientations.
-# At -30 the wrist cannot keep the fingers level: the first tilt it reached was 15 for a tall box,
-# 30 or 45 for a long one (two wrist families at one orientation); 45 is reached for both kinds and
-# sides (docs/evaluation.md, item 56). At 30 a tall box as the first object took 0, 30 or 45 by place
-# (45 reached at all 20 of TR's places; item 57). Bands, not TR's classes: the layouts split and OBJ
-# draw orientations from -30 to 30, and with 45 alone every layouts target from -22.5 to -30 is
-# reached, only 2 of 5 tall boxes between -20 and -22.5 (item 56), and every tall one above 15.
-FIRST_TILT = ((-90.0, -22.5, ("tall", "long"), 45.0), (22.5, 90.0, ("tall",), 45.0))
+# the others after it in TILTS order. At -30 the wrist cannot keep the fingers level: the first tilt
+# it reached was 15 for a tall box, 30 or 45 for a long one (two wrist families at one orientation);
+# 45 is reached for both kinds and sides (docs/evaluation.md, item 56). Only TR's and SUB's class
+# -30 itself: bands (45 first from -22.5 to -30 for both kinds and from 22.5 to 30 for a tall box,
+# so that layouts and OBJ targets near -30 take the same wrist) were collected, pretrained and
+# trained on two seeds and lost on every split (item 57).
+FIRST_TILT = ((-30.0, -30.0, ("tall", "long"), 45.0),)
 # Approach directions tried, as the angle from vertical towards the robot in the fingers' vertical
 # plane (deg), with the approach length (m): from above the object top, diagonal, from behind.
 APPROACHES = ((0.0, None),)
