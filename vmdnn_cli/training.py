@@ -402,6 +402,7 @@ def _fit(
         last_saved = epoch
 
     history: list[dict] = []
+    params = [p for _, p in named_params]
     net.train()
     for epoch in range(start + 1, cfg.epochs + 1):
         t0 = time.perf_counter()
@@ -419,10 +420,10 @@ def _fit(
                 )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            grads = [p.grad for _, p in named_params if p.grad is not None]
-            norms.append(nn.utils.get_total_norm(grads).item())  # before clipping: the log shows the spikes
+            norm = nn.utils.get_total_norm([p.grad for p in params if p.grad is not None])
+            norms.append(norm.item())  # before clipping: the log shows the spikes
             if cfg.grad_clip > 0:
-                nn.utils.clip_grads_with_norm_([p for _, p in named_params], cfg.grad_clip, torch.tensor(norms[-1]))
+                nn.utils.clip_grads_with_norm_(params, cfg.grad_clip, norm)
             optimizer.step()
             averaged.update()
             total += loss.item() * len(idx)
