@@ -203,8 +203,8 @@ def test_rehearsal_and_jitter(tr):
         "batch_size": 2, "lr": 2e-3, "augment": 0.5, "attend_weight": 1.0, "jitter": 0.5,
         "freeze_vision": False, "rehearse": "data/pretrain", "swap": 0.0, "stretch": 0.0, "scale": 0.0, "scale_chance": 1.0,
         "ema": 0.0,
-        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "decoupled_decay": 0.0, "grad_clip": 0.0,
-        "blind": 0.0, "donors": "none", "units": "80,120,200", "layouts": "none",
+        "gesture_loss": 0.0, "pfc_noise": 0.0, "warp": 0.0, "tilted_repeat": 1, "rehearse_draw": 0, "layouts_draw": 0, "decoupled_decay": 0.0,
+        "grad_clip": 0.0, "blind": 0.0, "donors": "none", "units": "80,120,200", "layouts": "none",
     }  # fmt: skip
     # by default the pretrain split beside data/tr is rehearsed; 'none' and the paper recipe do not
     r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "auto")
@@ -474,6 +474,32 @@ def test_rehearse_draw(tr):
     assert torch.equal(epoch_order(10, None, 0, 1, (6, 4)), epoch_order(10, None, 0, 1))  # k >= all: as before
     for args, message in ((("--rehearse", "none", "--rehearse-draw", "2"), "no trials are rehearsed"),
                           (("--rehearse-draw", "-1"), "rehearse_draw must be >= 0")):  # fmt: skip
+        r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", *args)
+        assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
+
+
+def test_layouts_draw(tr):
+    """--layouts-draw K: an epoch draws every TR trial and K of the layouts trials, afresh each epoch."""
+    from vmdnn_cli.training import epoch_order
+
+    write_folder(tr / "data" / "layouts", n=3, start=100)
+    r = vmdnn("train", "-c", "cnn-fast", "--epochs", "3", "--batch-size", "2", "--rehearse", "none", "--layouts-draw", "1")
+    assert r.exit_code == 0, r.output
+    assert "layouts: 1 of the 3 drawn an epoch" in r.output, r.output
+    out = tr / "runs" / "cnn-fast"
+    assert [json.loads(line)["drawn"] for line in (out / "log.jsonl").read_text().splitlines()] == [5, 5, 5]
+    assert train_run.recipe_of(out)["layouts_draw"] == 1
+    # rows 2..5 drawn 2 an epoch, 8..9 (the rehearsal, drawn after) 1; the rest always
+    subsets = set()
+    for epoch in range(1, 30):
+        order = epoch_order(10, None, 0, epoch, (8, 1), [(2, 6, 2)]).tolist()
+        assert len(order) == 7 == len(set(order)) and {0, 1, 6, 7} <= set(order), order
+        assert len(set(order) & {2, 3, 4, 5}) == 2 and len(set(order) & {8, 9}) == 1, order
+        subsets.add(tuple(sorted(set(order) & {2, 3, 4, 5})))
+    assert len(subsets) > 3
+    assert torch.equal(epoch_order(10, None, 0, 1, (6, 2), [(0, 6, 6)]), epoch_order(10, None, 0, 1, (6, 2)))
+    for args, message in ((("--layouts", "none", "--layouts-draw", "2"), "no layouts trials are trained"),
+                          (("--layouts-draw", "-1"), "layouts_draw must be >= 0")):  # fmt: skip
         r = vmdnn("train", "-c", "cnn-fast", *TINY, "--out", "bad", *args)
         assert r.exit_code != 0 and "Traceback" not in r.output and message in r.output, r.output
 

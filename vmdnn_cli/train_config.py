@@ -101,6 +101,9 @@ class TrainConfig:
     """Train the layouts split's two-object trials (random placements, training subjects) beside the
     trials, when they are found (`<data>/../layouts`, `vmdnn collect --split layouts`; not in the
     paper, which trains TR's 5 pair locations alone: docs/training.md, docs/departures.md)."""
+    layouts_draw: int = 0
+    """How many of the layouts split's trials an epoch draws, a fresh random subset each epoch
+    (0: all), so a larger layouts folder keeps TR's share of an epoch; not in the paper (docs/training.md)."""
     rehearse_draw: int = 0
     """How many of the rehearsed trials an epoch draws, a fresh random subset each epoch, so a
     large rehearsal folder (the cued split's 400 grasps) costs an epoch what the pretrain split's
@@ -174,8 +177,9 @@ class TrainConfig:
             raise VMDNNError(f"train config: decoupled_decay must be in 0..1 (below 1), got {self.decoupled_decay}")
         if self.decoupled_decay > 0 and self.optimizer != "adam":
             raise VMDNNError("train config: decoupled_decay needs the 'adam' optimizer")
-        if self.rehearse_draw < 0:
-            raise VMDNNError(f"train config: rehearse_draw must be >= 0, got {self.rehearse_draw}")
+        for name in ("rehearse_draw", "layouts_draw"):
+            if getattr(self, name) < 0:
+                raise VMDNNError(f"train config: {name} must be >= 0, got {getattr(self, name)}")
 
     def lr_at(self, epoch: int) -> float:
         """Learning rate of epoch 1..epochs."""

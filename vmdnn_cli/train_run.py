@@ -224,6 +224,7 @@ def prepare_training(
     warp: float | None = None,
     tilted_repeat: int | None = None,
     rehearse_draw: int | None = None,
+    layouts_draw: int | None = None,
     decoupled_decay: float | None = None,
     grad_clip: float | None = None,
     blind: float | None = None,
@@ -242,7 +243,8 @@ def prepare_training(
     placements all over the workspace, where TR has 5 pair locations; not in the paper, see
     docs/training.md); None: `<data>/../pretrain` if the recipe rehearses (TrainConfig.rehearse)
     and it holds grasp trials; "none": TR alone. `rehearse_draw`: how many of them an epoch draws
-    (TrainConfig.rehearse_draw; 0: all).
+    (TrainConfig.rehearse_draw; 0: all). `layouts_draw`: the same for the layouts trials
+    (TrainConfig.layouts_draw).
 
     `donors`: more gesture-clip folders (a list, or comma-separated; `vmdnn collect --split virtual`)
     whose clips join the screen donors of --swap / --gesture-loss; None or "none": the pretrain
@@ -270,6 +272,7 @@ def prepare_training(
                      ("scale_chance", scale_chance),
                      ("ema", ema), ("gesture_loss", gesture_loss), ("pfc_noise", pfc_noise), ("warp", warp),
                      ("tilted_repeat", tilted_repeat), ("rehearse_draw", rehearse_draw),
+                     ("layouts_draw", layouts_draw),
                      ("decoupled_decay", decoupled_decay), ("grad_clip", grad_clip), ("blind", blind), ("num_threads", num_threads))
         if v is not None
     }
@@ -304,7 +307,11 @@ def prepare_training(
         if layouts.resolve() == Path(data).resolve():
             raise VMDNNError(f"--layouts {layouts}: the same folder as --data")
         trials = join_trials([trials, load_trials(layouts, kind="trial")])
+    elif cfg.layouts_draw > 0:
+        raise VMDNNError(f"--layouts-draw {cfg.layouts_draw}: no layouts trials are trained (give --layouts FOLDER)")
     notes = [f"data: {trials.describe()}"]
+    if layouts is not None and 0 < cfg.layouts_draw < trials.parts[1][1]:
+        notes.append(f"layouts: {cfg.layouts_draw} of the {trials.parts[1][1]} drawn an epoch")
     if units_of(model_cfg) != units_of(ModelConfig()):
         notes.append(f"units: PFC, M_S, M_F {units_of(model_cfg)} (the paper's {units_of(ModelConfig())}, §IV-B)")
     rehearsal = None
@@ -636,6 +643,7 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["warp"] = train_cfg.get("warp", 0.0)
     options["tilted_repeat"] = train_cfg.get("tilted_repeat", 1)
     options["rehearse_draw"] = train_cfg.get("rehearse_draw", 0)
+    options["layouts_draw"] = train_cfg.get("layouts_draw", 0)
     options["decoupled_decay"] = train_cfg.get("decoupled_decay", 0.0)
     options["grad_clip"] = train_cfg.get("grad_clip", 0.0)
     options["blind"] = train_cfg.get("blind", 0.0)
@@ -645,6 +653,11 @@ def recipe_of(run_dir: str | Path) -> dict:
     options["layouts"] = fitted.get("layouts") or "none"
     options["donors"] = fitted.get("donors") or "none"
     return options
+
+
+def _layout_rows(trials: TrialSet) -> tuple[int, int] | None:
+    """The rows (start, stop) of the layouts trials joined after `data`'s (None: none joined)."""
+    return (trials.parts[0][1], trials.parts[0][1] + trials.parts[1][1]) if len(trials.parts) > 1 else None
 
 
 def _layouts_of(trials: TrialSet) -> str | None:
@@ -669,6 +682,7 @@ def run_training(job: TrainJob, on_progress: OnProgress | None = None) -> TrainR
     result = train(job.model, images, targets, job.cfg, job.out, on_epoch=on_epoch, alternates=job.alternates,
                    screens=job.screens, repeats=job.repeats,
                    rehearsed=0 if job.rehearsal is None else len(job.rehearsal), init=job.init,
+                   layouts=_layout_rows(job.trials),
                    sources={"data": str(job.trials.folder), "layouts": _layouts_of(job.trials)})  # fmt: skip
     fit = open_loop_fit(job.model, job.trials)
     info = {

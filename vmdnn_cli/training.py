@@ -26,7 +26,7 @@ import os
 import re
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -293,20 +293,29 @@ class WeightAverage:
 
 
 def epoch_order(
-    n: int, repeats: torch.Tensor | None, seed: int, epoch: int, draw: tuple[int, int] | None = None
+    n: int,
+    repeats: torch.Tensor | None,
+    seed: int,
+    epoch: int,
+    draw: tuple[int, int] | None = None,
+    blocks: Sequence[tuple[int, int, int]] = (),
 ) -> torch.Tensor:
     """The trial indices one epoch draws, shuffled: each of the n once, or `repeats[i]` times
     (TrainConfig.tilted_repeat); with no repeats the same order as before the option existed.
 
     `draw` = (first, k): of the rows first..n-1 (the rehearsed trials) only k, drawn afresh each
-    epoch, take part (TrainConfig.rehearse_draw); None or k >= n - first: all of them."""
+    epoch, take part (TrainConfig.rehearse_draw); None or k >= n - first: all of them.
+    `blocks`: more (start, stop, k) spans, each drawn the same way before `draw`'s (the layouts
+    split's rows, TrainConfig.layouts_draw). With only `draw` the order is the one it always was."""
     g = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
     rows = torch.arange(n) if repeats is None else torch.repeat_interleave(torch.arange(n), repeats)
-    if draw is not None and draw[1] < n - draw[0]:
-        first, k = draw
-        taking = torch.zeros(n, dtype=torch.bool)
-        taking[:first] = True
-        taking[first + torch.randperm(n - first, generator=g)[:k]] = True
+    spans = [*blocks, *([(draw[0], n, draw[1])] if draw is not None else [])]
+    spans = [(a, b, k) for a, b, k in spans if k < b - a]
+    if spans:
+        taking = torch.ones(n, dtype=torch.bool)
+        for a, b, k in spans:
+            taking[a:b] = False
+            taking[a + torch.randperm(b - a, generator=g)[:k]] = True
         rows = rows[taking[rows]]
     return rows[torch.randperm(len(rows), generator=g)]
 
@@ -329,6 +338,7 @@ def _fit(
     on_epoch: Callable[[dict], None] | None,
     repeats: torch.Tensor | None = None,
     draw: tuple[int, int] | None = None,
+    blocks: Sequence[tuple[int, int, int]] = (),
 ) -> TrainResult:
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path, log_path = out_dir / ckpt_name, out_dir / log_name
@@ -408,7 +418,7 @@ def _fit(
         t0 = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr_at(epoch)
-        order = epoch_order(n_trials, repeats, cfg.seed, epoch, draw)
+        order = epoch_order(n_trials, repeats, cfg.seed, epoch, draw, blocks)
         total, parts, norms = 0.0, [], []
         for i in range(0, len(order), cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
@@ -460,6 +470,7 @@ def train(
     rehearsed: int = 0,
     init: str | None = None,
     sources: dict | None = None,
+    layouts: tuple[int, int] | None = None,
 ) -> TrainResult:
     """Train `model` end to end with BPTT on uint8 images (N, T, 48, 64) and teaching softmax (N, T, 11, 10).
 
@@ -471,12 +482,16 @@ def train(
     `repeats` (N,) int >= 1: how many times an epoch draws each row (None: once each).
     `rehearsed`: how many of the last rows are rehearsed trials, of which an epoch draws
     cfg.rehearse_draw when that is above 0.
+    `layouts` = (start, stop): rows start..stop-1 are the layouts split's trials, of which an epoch
+    draws cfg.layouts_draw when that is above 0.
     `init`: what the weights started from (a path, "scratch"), recorded in config.json.
     `sources`: the data folders the rows came from ({"data": ..., "layouts": ...}), recorded there too.
     """
     _check_inputs(images, targets.shape[0] if isinstance(targets, torch.Tensor) else None, "train")
     if not 0 <= rehearsed <= images.shape[0]:
         raise VMDNNError(f"train: rehearsed must be in 0..{images.shape[0]}, got {rehearsed}")
+    if layouts is not None and not 0 <= layouts[0] <= layouts[1] <= images.shape[0] - rehearsed:
+        raise VMDNNError(f"train: layouts rows {layouts} are not within the {images.shape[0] - rehearsed} trials")
     if repeats is not None and (repeats.shape != (images.shape[0],) or int(repeats.min()) < 1):
         raise VMDNNError(f"train: repeats must be ({images.shape[0]},) counts >= 1, got {_describe(repeats)}")
     targets = _prepare_targets(targets, images)
@@ -571,6 +586,7 @@ def train(
         on_epoch=on_epoch,
         repeats=repeats,
         draw=(images.shape[0] - rehearsed, cfg.rehearse_draw) if cfg.rehearse_draw > 0 and rehearsed else None,
+        blocks=[(*layouts, cfg.layouts_draw)] if cfg.layouts_draw > 0 and layouts is not None else [],
     )
 
 

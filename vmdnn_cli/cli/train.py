@@ -185,6 +185,14 @@ def register(app: typer.Typer) -> None:
                 show_default=False,
             ),
         ] = None,
+        layouts_draw: Annotated[
+            int | None,
+            typer.Option(
+                help="How many of the layouts trials (--layouts) an epoch draws, a fresh random subset "
+                "each epoch (default: the recipe's, 0 = all of them).",
+                show_default=False,
+            ),
+        ] = None,
         rehearse_draw: Annotated[
             int | None,
             typer.Option(
@@ -320,6 +328,7 @@ def register(app: typer.Typer) -> None:
                 scale_chance=scale_chance,
                 tilted_repeat=tilted_repeat,
                 rehearse_draw=rehearse_draw,
+                layouts_draw=layouts_draw,
                 ema=ema,
                 gesture_loss=gesture_loss,
                 pfc_noise=pfc_noise,
