@@ -20,12 +20,14 @@ import json
 import sys
 from pathlib import Path
 
+from vmdnn_cli.spec import OBJECT_KINDS
+
 SPLITS = ("tr", "obj", "sub", "objxsub")
-KIND_GESTURES = ("tall", "long")  # spec.OBJECT_KINDS; "left" and "right" are the side gestures
 
 
 def family(gesture: str) -> str:
-    return "kind" if gesture in KIND_GESTURES else "side"
+    """The kind gestures name an OBJECT_KINDS box; "left" and "right" are the side gestures."""
+    return "kind" if gesture in OBJECT_KINDS else "side"
 
 
 def independent(rates: list[float]) -> list[float]:

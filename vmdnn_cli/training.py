@@ -337,7 +337,6 @@ def _fit(
     resume: bool,
     on_epoch: Callable[[dict], None] | None,
     repeats: torch.Tensor | None = None,
-    draw: tuple[int, int] | None = None,
     blocks: Sequence[tuple[int, int, int]] = (),
 ) -> TrainResult:
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -418,7 +417,7 @@ def _fit(
         t0 = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr_at(epoch)
-        order = epoch_order(n_trials, repeats, cfg.seed, epoch, draw, blocks)
+        order = epoch_order(n_trials, repeats, cfg.seed, epoch, blocks=blocks)
         total, parts, norms = 0.0, [], []
         for i in range(0, len(order), cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
@@ -585,8 +584,10 @@ def train(
         resume=resume,
         on_epoch=on_epoch,
         repeats=repeats,
-        draw=(images.shape[0] - rehearsed, cfg.rehearse_draw) if cfg.rehearse_draw > 0 and rehearsed else None,
-        blocks=[(*layouts, cfg.layouts_draw)] if cfg.layouts_draw > 0 and layouts is not None else [],
+        blocks=[  # the layouts' span drawn before the rehearsal's: the rehearsal-only order as it always was
+            *([(*layouts, cfg.layouts_draw)] if cfg.layouts_draw > 0 and layouts is not None else []),
+            *([(images.shape[0] - rehearsed, images.shape[0], cfg.rehearse_draw)] if cfg.rehearse_draw > 0 and rehearsed else []),
+        ],
     )
 
 
